@@ -1,0 +1,5 @@
+import sys
+
+from mjxevo.cli import main
+
+sys.exit(main())

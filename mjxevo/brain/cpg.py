@@ -1,0 +1,109 @@
+"""The CPG network of a body and its discrete 5 Hz map (SPEC §3.3, §3.5, §3.6).
+
+One oscillator (x_i, y_i) per hinge in DoF order. The published code advances the linear ODE s' = W s
+with one classical RK4 step of h = 0.2 s per control tick; for a linear system that is exactly
+s <- M s with M = I + hW + (hW)^2/2 + (hW)^3/6 + (hW)^4/24, which we precompute per robot.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import numpy as np
+
+from mjxevo.body.tree import Body
+from mjxevo.config import CONTROL_PERIOD
+
+
+@dataclasses.dataclass(frozen=True)
+class CpgNetwork:
+    """Structure of a body's CPG network.
+
+    Attributes:
+      num_cpgs: number of hinges (oscillators), in DoF order.
+      connections: (low, high) CPG index pairs, low < high, in the parameter-vector order.
+    """
+
+    num_cpgs: int
+    connections: tuple[tuple[int, int], ...]
+
+    @property
+    def num_params(self) -> int:
+        return self.num_cpgs + len(self.connections)
+
+
+def cpg_network(body: Body) -> CpgNetwork:
+    """Hinges are connected iff their tree distance is <= 2 (SPEC §3.3).
+
+    The original's connection order is Python set iteration order; any fixed order is equivalent as
+    long as parameter read and write-back agree (SPEC §3.3). We use lexicographic (low, high).
+    """
+    dofs = body.dof_modules
+    pairs = [
+        (i, j)
+        for i in range(len(dofs))
+        for j in range(i + 1, len(dofs))
+        if body.tree_distance(dofs[i], dofs[j]) <= 2
+    ]
+    return CpgNetwork(len(dofs), tuple(pairs))
+
+
+def weight_matrix(network: CpgNetwork, params: np.ndarray) -> np.ndarray:
+    """W of s' = W s with s = [x_1..x_n, y_1..y_n] (SPEC §3.5)."""
+    params = np.asarray(params, dtype=np.float64)
+    n = network.num_cpgs
+    if params.shape != (network.num_params,):
+        raise ValueError(f"CPG parameters: expected shape ({network.num_params},), got {params.shape}")
+    w = np.zeros((2 * n, 2 * n))
+    idx = np.arange(n)
+    w[idx, n + idx] = params[:n]
+    w[n + idx, idx] = -params[:n]
+    for (lo, hi), c in zip(network.connections, params[n:]):
+        w[lo, hi] = c
+        w[hi, lo] = -c
+    return w
+
+
+def rk4_map(w: np.ndarray, h: float = CONTROL_PERIOD) -> np.ndarray:
+    """M = I + hW + (hW)^2/2 + (hW)^3/6 + (hW)^4/24: one classical RK4 step of the linear ODE."""
+    a = h * np.asarray(w, dtype=np.float64)
+    eye = np.eye(a.shape[0])
+    a2 = a @ a
+    return eye + a + a2 / 2 + a2 @ a / 6 + a2 @ a2 / 24
+
+
+@dataclasses.dataclass(frozen=True)
+class CpgMap:
+    """The per-robot discrete CPG map: state <- matrix @ state, targets = output(x)."""
+
+    matrix: np.ndarray  # (2n, 2n)
+    initial_state: np.ndarray  # (2n,)
+    output: Literal["clip", "tanh"]
+
+    @property
+    def num_cpgs(self) -> int:
+        return self.matrix.shape[0] // 2
+
+    def step(self, state: np.ndarray) -> np.ndarray:
+        return self.matrix @ state
+
+    def targets(self, state: np.ndarray) -> np.ndarray:
+        return cpg_output(state[: self.num_cpgs], self.output)
+
+
+def cpg_output(x: np.ndarray, output: str) -> np.ndarray:
+    """Joint position targets from the x neurons: clip to [-1, 1] (code) or tanh (paper), SPEC §3.6."""
+    if output == "clip":
+        return np.clip(x, -1.0, 1.0)
+    if output == "tanh":
+        return np.tanh(x)
+    raise ValueError(f"unknown CPG output {output!r}; expected 'clip' or 'tanh'")
+
+
+def cpg_map(
+    network: CpgNetwork, params: np.ndarray, initial_state: float, output: Literal["clip", "tanh"]
+) -> CpgMap:
+    """Precompute the discrete map of one robot from its CPG parameter vector."""
+    m = rk4_map(weight_matrix(network, params))
+    return CpgMap(m, np.full(2 * network.num_cpgs, float(initial_state)), output)

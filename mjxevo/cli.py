@@ -1,0 +1,136 @@
+"""The `mjxevo` command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from mjxevo.config import PROFILES, TASKS, ConfigError, Physics, semantics
+
+
+def _add_genome_args(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--genome", type=Path, help="a body genome file written by mjxevo (MultiNEAT JSON text)")
+    src.add_argument("--seed", type=int, default=None, help="decode a random initial genome drawn with this seed (default 0)")
+    p.add_argument("--profile", choices=PROFILES, default="reference", help="semantics profile (SPEC §0), default reference")
+    p.add_argument("--write-genome", type=Path, help="also write the genome to this file")
+
+
+def _load_body(args: argparse.Namespace):
+    from mjxevo.body import develop
+    from mjxevo.body import genotype as body_genotype
+
+    if args.genome is not None:
+        genome = body_genotype.read_genome(args.genome)
+    else:
+        rng = np.random.default_rng(0 if args.seed is None else args.seed)
+        genome = body_genotype.random_initial_genome(rng)
+    if args.write_genome is not None:
+        body_genotype.write_genome(genome, args.write_genome)
+    return genome, develop(genome, semantics(args.profile).cppn_rule)
+
+
+def cmd_body(args: argparse.Namespace) -> int:
+    from mjxevo.body.describe import describe_body
+
+    _, body = _load_body(args)
+    print(json.dumps(describe_body(body), indent=2 if args.indent else None))
+    return 0
+
+
+def _load_brain(args: argparse.Namespace, layout) -> np.ndarray:
+    from mjxevo.brain import genotype as brain_genotype
+
+    if args.brain is None:
+        return brain_genotype.random_genotype(np.random.default_rng(args.brain_seed))
+    path: Path = args.brain
+    try:
+        if path.suffix == ".npy":
+            g = np.load(path, allow_pickle=False)
+        else:
+            g = np.loadtxt(path, dtype=np.float64).reshape(-1)
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: cannot read brain genotype: {e}") from None
+    if g.shape != (brain_genotype.GENOTYPE_LENGTH,):
+        raise ConfigError(f"{path}: brain genotype must hold {brain_genotype.GENOTYPE_LENGTH} numbers, got shape {g.shape}")
+    return g.astype(np.float64)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from mjxevo.brain import brain_layout, extract_params
+    from mjxevo.model import mjcf
+    from mjxevo.sim.cpu import run_episode
+
+    _, body = _load_body(args)
+    sem = semantics(args.profile)
+    physics = Physics(integrator=args.integrator, timestep=args.timestep, self_collision=not args.no_self_collision)
+    layout = brain_layout(body)
+    params = extract_params(layout, _load_brain(args, layout))
+    xml = mjcf(body, sem, physics)
+    if args.mjcf is not None:
+        _atomic_write(args.mjcf, xml)
+    episode = run_episode(body, params, args.task, sem, physics, duration=args.duration, model_xml=xml)
+    if args.trajectory is not None:
+        tmp = args.trajectory.with_name(args.trajectory.name + ".tmp.npz")
+        np.savez(tmp, times=episode.times, positions=episode.positions, quaternions=episode.quaternions, fitness=episode.fitness)
+        tmp.replace(args.trajectory)
+    result = {
+        "task": args.task,
+        "profile": args.profile,
+        "modules": body.num_modules,
+        "hinges": body.num_hinges,
+        "duration": float(episode.times[-1]),
+        "samples": int(len(episode.times)),
+        "fitness": float(episode.fitness),
+    }
+    print(json.dumps(result))
+    return 0
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mjxevo", description="Evolution + learning of modular robots on MuJoCo / MJX.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("body", help="decode a body genome and print the body as JSON", description="Decode a body genome (a file or a random initial genome) and print modules, DoF order, CPG connections and descriptors as JSON.")
+    _add_genome_args(p)
+    p.add_argument("--indent", action="store_true", help="pretty-print the JSON")
+    p.set_defaults(func=cmd_body)
+
+    p = sub.add_parser("simulate", help="run one robot with one brain on one task on CPU MuJoCo", description="Run one episode of one robot on CPU MuJoCo (C) and print its fitness as JSON.")
+    _add_genome_args(p)
+    p.add_argument("--task", choices=TASKS, default="rotation", help="task (default rotation)")
+    brain = p.add_mutually_exclusive_group()
+    brain.add_argument("--brain", type=Path, help="brain genotype: .npy or text file of 6762 numbers")
+    brain.add_argument("--brain-seed", type=int, default=0, help="random N(0,1) brain genotype from this seed (default 0)")
+    p.add_argument("--duration", type=float, default=None, help="episode length in s (default: the profile's for the task)")
+    p.add_argument("--integrator", default="RK4", choices=["RK4", "Euler", "implicit", "implicitfast"], help="default RK4 (the reference physics)")
+    p.add_argument("--timestep", type=float, default=0.0005, help="physics timestep in s (default 0.0005)")
+    p.add_argument("--no-self-collision", action="store_true", help="robot-floor contacts only")
+    p.add_argument("--trajectory", type=Path, help="write the 5 Hz trajectory (.npz: times, positions, quaternions, fitness)")
+    p.add_argument("--mjcf", type=Path, help="write the robot's MJCF to this file")
+    p.set_defaults(func=cmd_simulate)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, ValueError, OSError) as e:
+        print(f"mjxevo {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

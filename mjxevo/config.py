@@ -1,0 +1,195 @@
+"""Configuration: semantics profiles (SPEC §0), physics settings, and validated YAML loading.
+
+Every row of SPEC §0's table is a named field of `Semantics`; a profile only sets their defaults, so a
+user can mix (`semantics("reference", cpg_output="tanh")`). Static shapes live here, never in traced
+values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+PROFILES = ("reference", "clean")
+TASKS = ("navigation", "rotation")
+
+
+class ConfigError(ValueError):
+    """A configuration is malformed; the message names the file and field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Semantics:
+    """The switches of SPEC §0, one field per row that differs between the profiles."""
+
+    profile: Literal["reference", "clean"] = "reference"
+    navigation_duration: float = 60.0  # row 1 (s)
+    rotation_duration: float = 30.0  # row 2 (s)
+    cppn_rule: Literal["argmin", "argmax"] = "argmin"  # row 3
+    body_crossover: bool = False  # row 4: False = child body is a copy of parent 1
+    cpg_initial_state: float = math.pi / 4  # row 5
+    cpg_output: Literal["clip", "tanh"] = "clip"  # row 6
+    target_reached: Literal["square", "distance"] = "square"  # row 8
+    rotation_sign: Literal["clockwise", "counterclockwise"] = "clockwise"  # row 9
+    initial_yaw_deg: float = 180.0  # row 10
+    survivor_selection: Literal["parents_plus_children", "mu_plus_lambda"] = "parents_plus_children"  # row 11
+    asexual_parent_fitness: Literal["starting", "final"] = "starting"  # row 12
+    darwinian_learned_generation0: bool = True  # row 13
+    root_mass: Literal["density", "specified"] = "density"  # row 15
+    actuator_force_limit: float | None = None  # row 16 (N m); None = unlimited
+    shared_initial_population: bool = True  # row 18
+
+    def duration(self, task: str) -> float:
+        check_task(task)
+        return self.navigation_duration if task == "navigation" else self.rotation_duration
+
+
+_CLEAN = dict(
+    profile="clean",
+    navigation_duration=40.0,
+    cppn_rule="argmax",
+    body_crossover=True,
+    cpg_initial_state=math.sqrt(2) / 2,
+    cpg_output="tanh",
+    target_reached="distance",
+    rotation_sign="counterclockwise",
+    initial_yaw_deg=0.0,
+    survivor_selection="mu_plus_lambda",
+    asexual_parent_fitness="final",
+    darwinian_learned_generation0=False,
+    root_mass="specified",
+    actuator_force_limit=0.948013269,
+    shared_initial_population=False,
+)
+
+
+def semantics(profile: str = "reference", **overrides: Any) -> Semantics:
+    """The semantics of a named profile, with optional per-field overrides."""
+    if profile not in PROFILES:
+        raise ConfigError(f"unknown profile {profile!r}; expected one of {', '.join(PROFILES)}")
+    base = Semantics() if profile == "reference" else Semantics(**_CLEAN)  # type: ignore[arg-type]
+    if overrides:
+        base = from_mapping(Semantics, {**dataclasses.asdict(base), **overrides}, "semantics")
+    return base
+
+
+def check_task(task: str) -> str:
+    if task not in TASKS:
+        raise ConfigError(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
+    return task
+
+
+@dataclasses.dataclass(frozen=True)
+class Physics:
+    """MuJoCo solver settings. The default is the `reference` physics of the published runs (SPEC §1.6)."""
+
+    integrator: Literal["RK4", "Euler", "implicit", "implicitfast"] = "RK4"
+    timestep: float = 0.0005
+    solver: Literal["Newton", "CG", "PGS"] = "Newton"
+    iterations: int = 100
+    ls_iterations: int = 50
+    tolerance: float = 1e-8
+    cone: Literal["pyramidal", "elliptic"] = "pyramidal"
+    self_collision: bool = True  # robot geoms of different, non-adjacent bodies collide (SPEC §1.5)
+
+    def __post_init__(self) -> None:
+        if not self.timestep > 0:
+            raise ConfigError(f"physics.timestep must be > 0, got {self.timestep}")
+        if self.iterations < 1 or self.ls_iterations < 1:
+            raise ConfigError("physics.iterations and physics.ls_iterations must be >= 1")
+
+
+REFERENCE_PHYSICS = Physics()
+
+CONTROL_PERIOD = 0.2  # s: 5 Hz control and sampling (SPEC §1.7)
+
+
+# --- validated loading ----------------------------------------------------------------------------
+def from_mapping(cls: type, data: Any, where: str) -> Any:
+    """Build dataclass `cls` from a mapping, rejecting unknown fields and wrong types by name."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}; known: {', '.join(fields)}")
+    values = {}
+    for name, f in fields.items():
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{where}: missing required field {name!r}")
+            continue
+        values[name] = _coerce(hints[name], data[name], f"{where}.{name}")
+    try:
+        return cls(**values)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def _coerce(tp: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        return from_mapping(tp, value, where)
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise ConfigError(f"{where}: expected one of {list(typing.get_args(tp))}, got {value!r}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(a, value, where)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[0] if errors else f"{where}: bad value {value!r}")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        (item,) = typing.get_args(tp)[:1]
+        return tuple(_coerce(item, v, f"{where}[{i}]") for i, v in enumerate(value))
+    return value
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping, naming the file in every error."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read config: {e.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data

@@ -1,0 +1,182 @@
+"""The CPU episode runner on MuJoCo C (SPEC §1.7, §7): the reference engine and the tests' oracle.
+
+One episode = the original loop: at t = 0 targets 0 and one sample; then, while data.time < T, per
+physics step: control if a 5 Hz tick is due (CPG step, targets, steering for navigation), a sample if
+due, one mj_step; a final sample after the loop. The tick times come from `timing.episode_schedule`,
+which replicates the float64 time arithmetic; the runner checks data.time against it at every event.
+Between events it calls mj_step(m, d, n), which is the same as n single steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mjxevo import tasks
+from mjxevo.body.tree import Body
+from mjxevo.brain.cpg import cpg_map, cpg_network
+from mjxevo.config import CONTROL_PERIOD, Physics, Semantics, check_task
+from mjxevo.model import mjcf
+from mjxevo.sim.timing import Schedule, episode_schedule
+
+_BAD_STATE = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """The 5 Hz samples of one episode.
+
+    Attributes:
+      times: (S,) data.time at each sample.
+      positions: (S, 3) free-joint qpos[0:3], the core's centre in the world.
+      quaternions: (S, 4) free-joint qpos[3:7], MuJoCo order (w, x, y, z).
+      diverged: MuJoCo hit a bad (non-finite or huge) state and reset; samples from then on are NaN.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray
+    diverged: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class Episode:
+    """A trajectory and its fitness (NaN when the simulation diverged)."""
+
+    times: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray
+    fitness: float
+    diverged: bool = False
+
+
+def hinge_joint_ids(model: mujoco.MjModel, num_hinges: int) -> np.ndarray:
+    """MuJoCo joint ids of "hinge<k>" in DoF order (joint 0 is the free joint)."""
+    return np.array([model.joint(f"hinge{k}").id for k in range(num_hinges)], dtype=np.int64)
+
+
+def simulate(
+    body: Body,
+    params: ArrayLike,
+    task: str,
+    semantics: Semantics,
+    physics: Physics,
+    duration: float | None = None,
+    *,
+    model_xml: str | None = None,
+) -> Trajectory:
+    """Run one episode and return its samples (no fitness)."""
+    check_task(task)
+    if duration is None:
+        duration = semantics.duration(task)
+    xml = model_xml if model_xml is not None else mjcf(body, semantics, physics)
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    n = body.num_hinges
+    if model.nu != 2 * n:
+        raise ValueError(f"model has {model.nu} actuators, body needs {2 * n}")
+    schedule = episode_schedule(float(duration), float(model.opt.timestep), CONTROL_PERIOD)
+    cpg = cpg_map(cpg_network(body), np.asarray(params, dtype=np.float64), semantics.cpg_initial_state, semantics.cpg_output)
+    return _run(model, data, cpg, n, task, semantics, schedule)
+
+
+def run_episode(
+    body: Body,
+    params: ArrayLike,
+    task: str,
+    semantics: Semantics,
+    physics: Physics,
+    duration: float | None = None,
+    *,
+    model_xml: str | None = None,
+) -> Episode:
+    """Run one episode on MuJoCo C and score it with the task's fitness (SPEC §7)."""
+    traj = simulate(body, params, task, semantics, physics, duration, model_xml=model_xml)
+    if traj.diverged:
+        fit = float("nan")
+    else:
+        fit = float(tasks.fitness(task, traj.positions, traj.quaternions, semantics))
+    return Episode(traj.times, traj.positions, traj.quaternions, fit, traj.diverged)
+
+
+def _run(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    cpg: object,
+    num_hinges: int,
+    task: str,
+    semantics: Semantics,
+    schedule: Schedule,
+) -> Trajectory:
+    steer = task == "navigation"
+    joint_ids = hinge_joint_ids(model, num_hinges)
+    num_samples = schedule.num_samples
+    times = np.full(num_samples, np.nan)
+    qpos = np.full((num_samples, 7), np.nan)
+
+    # t = 0: targets = the initial DoF states (0), one sample.
+    data.ctrl[:] = 0.0
+    times[0] = data.time
+    qpos[0] = data.qpos[0:7]
+    state = cpg.initial_state  # type: ignore[attr-defined]
+    target_index = 0
+    sides: tuple[np.ndarray, np.ndarray] | None = None
+    last_k = 0
+
+    controls = {int(s): i for i, s in enumerate(schedule.control_steps)}
+    samples = {int(s): i for i, s in enumerate(schedule.sample_steps[1:-1], start=1)}
+    events = sorted(set(controls) | set(samples))
+    step = 0
+    diverged = False
+    for e in events:
+        if e > step:
+            mujoco.mj_step(model, data, e - step)
+            step = e
+            if _bad_state(data):
+                diverged = True
+                break
+        if e in controls:
+            _check_time(data.time, schedule.control_times[controls[e]])
+            state = cpg.step(state)  # type: ignore[attr-defined]
+            targets = cpg.targets(state)  # type: ignore[attr-defined]
+            if steer:
+                if sides is None:  # made once, at the first control call (SPEC §7.1)
+                    sides = tasks.classify_sides(data.xanchor[joint_ids, 0])
+                last_xy = qpos[last_k, 0:2]  # the previous tick's sample: control runs first
+                target_index = int(tasks.advance_target(target_index, last_xy, semantics.target_reached))
+                targets = tasks.steer(targets, target_index, last_xy, sides[0], sides[1])
+            data.ctrl[0::2] = targets
+            data.ctrl[1::2] = 0.0
+        if e in samples:
+            k = samples[e]
+            _check_time(data.time, schedule.sample_times[k])
+            times[k] = data.time
+            qpos[k] = data.qpos[0:7]
+            last_k = k
+    if not diverged:
+        if schedule.num_steps > step:
+            mujoco.mj_step(model, data, schedule.num_steps - step)
+        if _bad_state(data):
+            diverged = True
+        else:
+            _check_time(data.time, schedule.sample_times[-1])
+            times[-1] = data.time
+            qpos[-1] = data.qpos[0:7]
+    return Trajectory(times, qpos[:, 0:3].copy(), qpos[:, 3:7].copy(), diverged)
+
+
+def _bad_state(data: mujoco.MjData) -> bool:
+    # MuJoCo resets mjData (time included) on a bad state; the schedule is then void.
+    return any(data.warning[w].number > 0 for w in _BAD_STATE)
+
+
+def _check_time(actual: float, expected: float) -> None:
+    if actual != expected:
+        raise RuntimeError(f"data.time {actual!r} disagrees with the schedule {expected!r}")

@@ -1,0 +1,24 @@
+import pytest
+
+from mjxevo.body.modules import ModuleType as T
+from mjxevo.body.tree import Body, build_body
+
+
+def golden_body() -> Body:
+    """SPEC §1.9: core; FRONT = hinge(0) carrying a brick(0); LEFT = hinge(pi/2); BACK = brick(0)
+    whose FRONT = hinge(0). Slots: core front 0, right 1, back 2, left 3."""
+    return build_body(
+        [
+            (T.CORE, -1, -1, 0),
+            (T.HINGE, 0, 0, 0),  # 1: front hinge
+            (T.HINGE, 0, 3, 1),  # 2: left hinge, rotated
+            (T.BRICK, 0, 2, 0),  # 3: back brick
+            (T.BRICK, 1, 0, 0),  # 4: brick on the front hinge
+            (T.HINGE, 3, 0, 0),  # 5: hinge on the back brick's front
+        ]
+    )
+
+
+@pytest.fixture
+def golden() -> Body:
+    return golden_body()

@@ -1,0 +1,143 @@
+"""Brain genotype, gene lookup, CPG network and the discrete CPG map (SPEC §3, §6)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mjxevo.body import ModuleType as T
+from mjxevo.body import build_body
+from mjxevo.brain import genotype as B
+from mjxevo.brain.cpg import cpg_map, cpg_network, cpg_output, rk4_map, weight_matrix
+
+GOLDEN_TARGETS = [
+    [0.979085, 0.703066, 0.977469],
+    [1, 0.613708, 1],
+    [1, 0.518219, 0.865191],
+    [1, 0.417551, 0.584312],
+    [1, 0.312712, 0.210394],
+]
+
+
+def test_golden_cpg_ticks(golden):
+    """SPEC §1.9: internal weights [1, -0.5, 2], connection 0.3, state pi/4, RK4 h = 0.2."""
+    net = cpg_network(golden)
+    assert net.connections == ((0, 2),)
+    cpg = cpg_map(net, np.array([1.0, -0.5, 2.0, 0.3]), math.pi / 4, "clip")
+    s = cpg.initial_state
+    for k, expected in enumerate(GOLDEN_TARGETS):
+        s = cpg.step(s)
+        np.testing.assert_allclose(cpg.targets(s), expected, atol=1e-6)
+        if k == 0:
+            np.testing.assert_allclose(s[:3], [0.979085, 0.703066, 0.977469], atol=1e-6)
+            np.testing.assert_allclose(s[3:], [0.608548, 0.859883, 0.427723], atol=1e-6)
+
+
+def test_rk4_map_equals_explicit_rk4_stages():
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=(6, 6))
+    s = rng.normal(size=6)
+    h = 0.2
+    k1 = w @ s
+    k2 = w @ (s + h / 2 * k1)
+    k3 = w @ (s + h / 2 * k2)
+    k4 = w @ (s + h * k3)
+    np.testing.assert_allclose(rk4_map(w) @ s, s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=1e-12)
+
+
+def test_weight_matrix_signs(golden):
+    w = weight_matrix(cpg_network(golden), np.array([1.0, -0.5, 2.0, 0.3]))
+    n = 3
+    assert w[0, n] == 1.0 and w[n, 0] == -1.0 and w[1, n + 1] == -0.5 and w[2, n + 2] == 2.0
+    assert w[0, 2] == 0.3 and w[2, 0] == -0.3  # coupling only between x neurons, antisymmetric
+    assert np.count_nonzero(w) == 8
+    np.testing.assert_array_equal(w, -w.T)
+
+
+def test_uncoupled_oscillator_amplitude_and_instability():
+    net = cpg_network(build_body([(T.CORE, -1, -1, 0), (T.HINGE, 0, 0, 0)]))
+    slow = cpg_map(net, np.array([1.0]), math.pi / 4, "clip")
+    s = slow.initial_state
+    radius = [np.hypot(*s)]
+    for _ in range(50):
+        s = slow.step(s)
+        radius.append(np.hypot(*s))
+    assert radius[0] == pytest.approx(math.sqrt(2) * math.pi / 4)
+    assert all(b < a for a, b in zip(radius, radius[1:]))  # RK4 slightly damps below the limit
+    fast = cpg_map(net, np.array([15.0]), math.pi / 4, "clip")  # |w h| = 3 > 2 sqrt 2: unstable
+    s = fast.initial_state
+    for _ in range(20):
+        s = fast.step(s)
+    assert np.hypot(*s) > 100
+
+
+def test_cpg_output_clip_and_tanh():
+    x = np.array([-3.0, -0.5, 0.0, 0.5, 3.0])
+    np.testing.assert_array_equal(cpg_output(x, "clip"), [-1, -0.5, 0, 0.5, 1])
+    np.testing.assert_allclose(cpg_output(x, "tanh"), np.tanh(x))
+    with pytest.raises(ValueError, match="CPG output"):
+        cpg_output(x, "relu")
+
+
+def test_row_index_and_slot_table():
+    assert B.GENOTYPE_LENGTH == 483 * 14 == 6762
+    assert B.row_index((0, 0, 0)) == 242
+    assert B.row_index((1, 0, 5)) == 243  # z dropped
+    assert B.row_index((0, 1, 0)) == 264 and B.row_index((-9, -9, 0)) == 35 and B.row_index((9, 9, 0)) == 449
+    offsets = {(dx, dy) for dx in range(-2, 3) for dy in range(-2, 3) if abs(dx) + abs(dy) <= 2}
+    assert set(B.SLOT_OFFSETS) == offsets and len(B.SLOT_OFFSETS) == 13
+    assert B.coupling_slot((1, 0)) == 1 and B.coupling_slot((0, 0)) == 13 and B.coupling_slot((-2, 0)) == 11
+    with pytest.raises(ValueError, match="offset"):
+        B.coupling_slot((2, 1))
+
+
+def test_golden_gene_lookup(golden):
+    layout = B.brain_layout(golden)
+    assert layout.rows == (243, 240, 264)
+    # connection (0, 2): p_l = (1, 0), p_h = (0, 1), offset (1, -1) -> slot 8, row max(243, 264)
+    np.testing.assert_array_equal(layout.gene_indices, [243 * 14, 240 * 14, 264 * 14, 264 * 14 + 8])
+    g = np.arange(B.GENOTYPE_LENGTH, dtype=float)
+    np.testing.assert_array_equal(B.extract_params(layout, g), layout.gene_indices)
+
+
+def test_write_back_round_trip_and_last_write_wins():
+    # Front and back hinges (tree distance 2): 2 internal weights + 1 coupling.
+    body = build_body([(T.CORE, -1, -1, 0), (T.HINGE, 0, 0, 0), (T.HINGE, 0, 2, 0)])
+    layout = B.brain_layout(body)
+    g = np.random.default_rng(1).normal(size=B.GENOTYPE_LENGTH)
+    p = np.array([10.0, 20.0, 30.0])
+    g2 = B.write_back(layout, g, p)
+    np.testing.assert_array_equal(B.extract_params(layout, g2), p)
+    changed = np.flatnonzero(g2 != g)
+    np.testing.assert_array_equal(np.sort(changed), np.sort(layout.gene_indices))
+    assert not np.shares_memory(g, g2)
+    shared = B.BrainLayout(layout.network, layout.rows, np.array([5, 5, 7]))
+    assert B.write_back(shared, g, p)[5] == 20.0  # the later parameter wins
+
+
+def test_write_back_rejects_wrong_shapes(golden):
+    layout = B.brain_layout(golden)
+    with pytest.raises(ValueError, match="6762"):
+        B.extract_params(layout, np.zeros(440 * 14))
+    with pytest.raises(ValueError, match="CPG parameters"):
+        B.write_back(layout, np.zeros(B.GENOTYPE_LENGTH), np.zeros(3))
+
+
+def test_operators_are_deterministic_and_have_the_right_statistics():
+    g1 = B.random_genotype(np.random.default_rng(0))
+    g2 = B.random_genotype(np.random.default_rng(1))
+    assert abs(g1.mean()) < 0.05 and abs(g1.std() - 1) < 0.05
+    np.testing.assert_array_equal(g1, B.random_genotype(np.random.default_rng(0)))
+    np.testing.assert_array_equal(B.original_random_genotype(123), np.random.Generator(np.random.PCG64(123)).standard_normal(6762))
+
+    child = B.crossover(g1, g2, np.random.default_rng(2))
+    from_p2 = child == g2
+    assert np.all(from_p2 | (child == g1))
+    assert 0.45 < from_p2.mean() < 0.55
+    np.testing.assert_array_equal(child, B.crossover(g1, g2, np.random.default_rng(2)))
+
+    m = B.mutate(g1, np.random.default_rng(3))
+    delta = (m - g1)[m != g1]
+    assert 0.77 < delta.size / B.GENOTYPE_LENGTH < 0.83
+    assert abs(delta.std() - 0.5) < 0.03
+    assert np.array_equal(g1, B.random_genotype(np.random.default_rng(0)))  # parent untouched
