@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import mujoco
 import numpy as np
 
 from mjxevo.body import modules as cat
@@ -237,8 +238,6 @@ def _fmt(values: np.ndarray | tuple[float, ...] | list[float]) -> str:
 
 def _quat(r: np.ndarray) -> np.ndarray:
     """(w, x, y, z) of a rotation matrix; exact for the signed permutation matrices used here."""
-    import mujoco
-
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(r, dtype=float).ravel())
     q[np.abs(q) < 1e-15] = 0.0
@@ -248,7 +247,7 @@ def _quat(r: np.ndarray) -> np.ndarray:
 def yaw_quat(yaw_deg: float) -> np.ndarray:
     """(w, x, y, z) of a yaw about world z; 180 deg gives exactly (0, 0, 0, 1) (SPEC §1.8)."""
     deg = float(yaw_deg) % 360.0
-    exact = {0.0: (1.0, 0.0, 0.0, 0.0), 90.0: (math.sqrt(0.5), 0, 0, math.sqrt(0.5)), 180.0: (0.0, 0, 0, 1.0)}
+    exact = {0.0: (1.0, 0.0, 0.0, 0.0), 180.0: (0.0, 0.0, 0.0, 1.0)}
     if deg in exact:
         return np.array(exact[deg], dtype=float)
     h = math.radians(deg) / 2
@@ -305,7 +304,9 @@ def mjcf(body: Body, semantics: Semantics, physics: Physics) -> str:
         lines.append(f'{indent}<body name="servo{d}" pos="{_fmt(pos)}" quat="{_fmt(quat)}">')
         inn = inertial(rb)
         full = inn.inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
-        lines.append(f'{indent}  <inertial pos="{_fmt(inn.com)}" mass="{_fmt([inn.mass])}" fullinertia="{_fmt(full)}"/>')
+        lines.append(
+            f'{indent}  <inertial pos="{_fmt(inn.com)}" mass="{_fmt([inn.mass])}" fullinertia="{_fmt(full)}"/>'
+        )
         lines.append(
             f'{indent}  <joint name="hinge{d}" type="hinge" axis="0 1 0" limited="true" '
             f'range="{_fmt([-cat.HINGE_RANGE, cat.HINGE_RANGE])}"{joint_force}/>'

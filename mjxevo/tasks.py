@@ -53,6 +53,13 @@ def _norm2(v: Array, xp: ModuleType) -> Array:
     return xp.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
 
 
+def _positions_xy(positions: ArrayLike, xp: ModuleType) -> Array:
+    xy = xp.asarray(positions)
+    if xy.ndim != 2 or xy.shape[-1] not in (2, 3) or xy.shape[0] < 1:
+        raise ValueError(f"navigation: expected positions of shape (S, 2) or (S, 3), got {xy.shape}")
+    return xy[:, :2]
+
+
 # --- point navigation: "reached" -----------------------------------------------------------------
 def target_reached(xy: ArrayLike, target: ArrayLike, rule: ReachedRule = "square", xp: ModuleType = np) -> Array:
     """Whether positions are inside a target's region (SPEC §0 row 8), element-wise over (..., 2).
@@ -77,7 +84,7 @@ def navigation_reached(
     counts only at a sample strictly after the one that reached target 1 (at most one per sample).
     Vectorised as: first sample in target 1, then the first later sample in target 2.
     """
-    xy = xp.asarray(positions)[..., :2]
+    xy = _positions_xy(positions, xp)
     n = xy.shape[0]
     wp = _waypoints(xp)
     if wp.shape[0] != 3:  # the vectorised two-stage search below is written for N = 2
@@ -101,7 +108,9 @@ def navigation_reached_count(
     return navigation_reached(positions, reached_rule=reached_rule, xp=xp)[0]
 
 
-def navigation_fitness(positions: ArrayLike, *, reached_rule: ReachedRule = "square", xp: ModuleType = np) -> Array:
+def navigation_fitness(
+    positions: ArrayLike, *, reached_rule: ReachedRule = "square", xp: ModuleType = np
+) -> Array:
     """Point-navigation fitness of SPEC §7.1 from the 5 Hz core samples (S, 2|3), t = 0 and final included.
 
     k = N:  F = Σ d_i − ω·L_N            (the path after the last target is not penalised)
@@ -109,7 +118,7 @@ def navigation_fitness(positions: ArrayLike, *, reached_rule: ReachedRule = "squ
     with L the whole sampled path, L_k the path up to the sample that reached target k, P_T the last
     sample and P_0 = (0, 0). The progress term uses the next unreached target P_{k+1}, as the code does.
     """
-    xy = xp.asarray(positions)[..., :2]
+    xy = _positions_xy(positions, xp)
     wp = _waypoints(xp)
     n_targets = wp.shape[0] - 1
     k, idx = navigation_reached(xy, reached_rule=reached_rule, xp=xp)
@@ -218,15 +227,18 @@ def rotation_axis_vectors(quaternions: ArrayLike, xp: ModuleType = np) -> Array:
     q = xp.asarray(quaternions)
     q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    r00 = 1 - 2 * (y * y + z * z)
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    # Homogeneous diagonal (w² ± ...), equal to 1 − 2(...) for unit q but exactly 0 for an exactly
+    # horizontal axis such as (√½, √½, 0, 0), so exact ties in the axis choice stay ties.
+    r00 = ww + xx - yy - zz
     r01 = 2 * (x * y - w * z)
     r02 = 2 * (x * z + w * y)
     r10 = 2 * (x * y + w * z)
-    r11 = 1 - 2 * (x * x + z * z)
+    r11 = ww - xx + yy - zz
     r12 = 2 * (y * z - w * x)
     r20 = 2 * (x * z - w * y)
     r21 = 2 * (y * z + w * x)
-    r22 = 1 - 2 * (x * x + y * y)
+    r22 = ww - xx - yy + zz
     vi = xp.stack([r22, -r12, r02], axis=-1)
     vj = xp.stack([r21, -r11, r01], axis=-1)
     vk = xp.stack([-r20, r10, -r00], axis=-1)

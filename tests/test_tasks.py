@@ -298,9 +298,11 @@ def test_axis_choice_lying_on_side_ties_go_to_vi():
     # body x = Rz(ψ)(cos φ, 0, sin φ), body y = Rz(ψ)(−sin φ, 0, cos φ). ψ = 0.1·i, i = 0..20;
     # φ = 0 for i ≤ 5, 60° after. At sample 2 (φ = 0): |vi.x| = 0, |vj.x| = 1, |vk.x| = 0: tie → vi.
     # vi never tips: 18 increments of −0.1 → −1.8. (vk would stop at sample 6: −0.4; vj at once: 0.)
-    q = np.stack([
-        qmul(qmul(qz(0.1 * i), qx(math.pi / 2)), qz(0.0 if i <= 5 else math.radians(60))) for i in range(21)
-    ])
+    # Rx(90°) with two bit-identical components, so that vi.x = vk.x = 0 exactly (a true tie).
+    qx90 = np.array([math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0])
+    q = np.stack([qmul(qmul(qz(0.1 * i), qx90), qz(0.0 if i <= 5 else math.radians(60))) for i in range(21)])
+    vecs = tasks.rotation_axis_vectors(q)
+    assert vecs[0, 2, 0] == 0.0 and vecs[2, 2, 0] == 0.0 and abs(vecs[1, 2, 0]) == pytest.approx(1.0)
     assert rot(q) == pytest.approx(-1.8, abs=1e-12)
     assert rot(q, "counterclockwise") == pytest.approx(1.8, abs=1e-12)
 
@@ -421,3 +423,11 @@ def test_steering_numpy_matches_jit():
             i_n, s_n = tick(joints[r].astype(np.float64), idx[r], core[r].astype(np.float64), anchors[r], rule, np)
             assert int(i_j[r]) == int(i_n)
             np.testing.assert_allclose(np.asarray(s_j[r]), s_n, rtol=1e-5, atol=1e-5)
+
+
+def test_fitness_dispatch_jits():
+    pts = jnp.asarray([[0, 0], [1.09, -1.09]], dtype=jnp.float32)
+    f = jax.jit(functools.partial(tasks.fitness, "navigation", semantics=semantics("clean"), xp=jnp))
+    assert float(f(pts, None)) == pytest.approx(0.801 * R2, abs=1e-5)
+    with pytest.raises(ValueError):
+        tasks.navigation_fitness(np.zeros((5, 4)))

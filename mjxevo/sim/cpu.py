@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from mjxevo import tasks
 from mjxevo.body.tree import Body
-from mjxevo.brain.cpg import cpg_map, cpg_network
+from mjxevo.brain.cpg import CpgMap, cpg_map, cpg_network
 from mjxevo.config import CONTROL_PERIOD, Physics, Semantics, check_task
 from mjxevo.model import mjcf
 from mjxevo.sim.timing import Schedule, episode_schedule
@@ -83,7 +83,8 @@ def simulate(
     if model.nu != 2 * n:
         raise ValueError(f"model has {model.nu} actuators, body needs {2 * n}")
     schedule = episode_schedule(float(duration), float(model.opt.timestep), CONTROL_PERIOD)
-    cpg = cpg_map(cpg_network(body), np.asarray(params, dtype=np.float64), semantics.cpg_initial_state, semantics.cpg_output)
+    params = np.asarray(params, dtype=np.float64)
+    cpg = cpg_map(cpg_network(body), params, semantics.cpg_initial_state, semantics.cpg_output)
     return _run(model, data, cpg, n, task, semantics, schedule)
 
 
@@ -109,7 +110,7 @@ def run_episode(
 def _run(
     model: mujoco.MjModel,
     data: mujoco.MjData,
-    cpg: object,
+    cpg: CpgMap,
     num_hinges: int,
     task: str,
     semantics: Semantics,
@@ -125,7 +126,7 @@ def _run(
     data.ctrl[:] = 0.0
     times[0] = data.time
     qpos[0] = data.qpos[0:7]
-    state = cpg.initial_state  # type: ignore[attr-defined]
+    state = cpg.initial_state
     target_index = 0
     sides: tuple[np.ndarray, np.ndarray] | None = None
     last_k = 0
@@ -144,8 +145,8 @@ def _run(
                 break
         if e in controls:
             _check_time(data.time, schedule.control_times[controls[e]])
-            state = cpg.step(state)  # type: ignore[attr-defined]
-            targets = cpg.targets(state)  # type: ignore[attr-defined]
+            state = cpg.step(state)
+            targets = cpg.targets(state)
             if steer:
                 if sides is None:  # made once, at the first control call (SPEC §7.1)
                     sides = tasks.classify_sides(data.xanchor[joint_ids, 0])

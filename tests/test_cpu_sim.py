@@ -1,0 +1,222 @@
+"""The 5 Hz schedule (SPEC §1.7) and the CPU MuJoCo episode runner."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from mjxevo import model, tasks
+from mjxevo.body.modules import ModuleType as T
+from mjxevo.body.tree import Body, build_body
+from mjxevo.brain.cpg import cpg_map, cpg_network
+from mjxevo.config import Physics, semantics
+from mjxevo.sim.cpu import Episode, run_episode, simulate
+from mjxevo.sim.timing import episode_schedule
+
+REFERENCE = semantics("reference")
+CLEAN = semantics("clean")
+CHEAP = Physics(integrator="implicitfast", timestep=0.005, iterations=10, ls_iterations=10)
+REF_PHYSICS = Physics()
+
+
+def golden_body() -> Body:
+    return build_body(
+        [(T.CORE, -1, -1, 0), (T.HINGE, 0, 0, 0), (T.BRICK, 1, 0, 0), (T.HINGE, 0, 3, 1), (T.BRICK, 0, 2, 0), (T.HINGE, 4, 0, 0)]
+    )
+
+
+def params_for(body: Body, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).normal(size=cpg_network(body).num_params)
+
+
+# --- schedule --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("duration, controls, samples", [(30.0, 149, 151), (40.0, 199, 201), (60.0, 299, 301)])
+def test_reference_counts(duration: float, controls: int, samples: int) -> None:
+    s = episode_schedule(duration, 0.0005)
+    assert s.num_controls == controls
+    assert s.num_samples == samples
+    assert s.sample_steps[0] == 0 and s.sample_times[0] == 0.0
+    assert s.sample_steps[-1] == s.num_steps
+    assert s.control_times[0] == pytest.approx(0.2, abs=1e-9)
+    assert s.control_times[-1] == pytest.approx(duration - 0.2, abs=1e-3)
+    # 400 physics steps per control tick, but float drift in data.time makes a few ticks 399 or 401
+    gaps = np.diff(s.control_steps)
+    assert np.all(np.abs(gaps - 400) <= 1) and np.mean(gaps == 400) > 0.9
+    assert s.control_steps[-1] + 400 >= s.num_steps - 1
+    # in-loop samples and controls happen at the same steps
+    np.testing.assert_array_equal(s.sample_steps[1:-1], s.control_steps)
+
+
+def test_reference_30s_details() -> None:
+    s = episode_schedule(30.0, 0.0005)
+    np.testing.assert_allclose(s.sample_times[:-1], 0.2 * np.arange(150), atol=1e-3)
+    assert s.sample_times[-1] == pytest.approx(30.0005, abs=1e-9)  # float drift: one extra step
+    assert s.num_steps == 60001
+    assert s.control_times[-1] == pytest.approx(29.8, abs=1e-3)
+
+
+@pytest.mark.parametrize("timestep", [0.001, 0.002, 0.005, 0.01])
+@pytest.mark.parametrize("duration", [30.0, 40.0, 60.0])
+def test_other_timesteps_sensible(timestep: float, duration: float) -> None:
+    s = episode_schedule(duration, timestep)
+    ticks = round(duration / 0.2)
+    assert s.num_controls == ticks - 1
+    assert s.num_samples == ticks + 1
+    assert duration <= s.sample_times[-1] < duration + timestep + 1e-9
+    period_steps = round(0.2 / timestep)
+    assert np.all(np.abs(np.diff(s.control_steps) - period_steps) <= 1)
+
+
+def test_schedule_time_matches_mujoco() -> None:
+    """data.time accumulates exactly as the schedule does (Euler and RK4 both add timestep)."""
+    for integrator in ("RK4", "implicitfast"):
+        xml = model.mjcf(build_body([(T.CORE, -1, -1, 0)]), REFERENCE, Physics(integrator=integrator, timestep=0.0005))
+        m = mujoco.MjModel.from_xml_string(xml)
+        d = mujoco.MjData(m)
+        s = episode_schedule(2.0, 0.0005)
+        step = 0
+        for k, target in zip(s.sample_steps, s.sample_times):
+            mujoco.mj_step(m, d, int(k) - step)
+            step = int(k)
+            assert d.time == target
+
+
+# --- runner ----------------------------------------------------------------------------------------
+def test_short_episode_shapes_and_times() -> None:
+    body = golden_body()
+    ep = run_episode(body, params_for(body, 0), "rotation", REFERENCE, REF_PHYSICS, duration=2.0)
+    assert isinstance(ep, Episode)
+    s = episode_schedule(2.0, REF_PHYSICS.timestep)
+    assert ep.positions.shape == (s.num_samples, 3) == (11, 3)
+    assert ep.quaternions.shape == (11, 4)
+    np.testing.assert_array_equal(ep.times, s.sample_times)  # data.time == schedule, exactly
+    assert np.all(np.isfinite(ep.positions)) and np.all(np.isfinite(ep.quaternions))
+    np.testing.assert_array_equal(ep.positions[0], [0, 0, 0.03015])
+    np.testing.assert_array_equal(ep.quaternions[0], [0, 0, 0, 1])
+    np.testing.assert_allclose(np.linalg.norm(ep.quaternions, axis=1), 1.0, atol=1e-9)
+    assert np.isfinite(ep.fitness) and not ep.diverged
+
+
+def _hand_rolled(body: Body, params: np.ndarray, task: str, sem, physics: Physics, duration: float):
+    """The original loop written out literally, one mj_step at a time (SPEC §1.7, §7.1)."""
+    m = mujoco.MjModel.from_xml_string(model.mjcf(body, sem, physics))
+    d = mujoco.MjData(m)
+    cpg = cpg_map(cpg_network(body), params, sem.cpg_initial_state, sem.cpg_output)
+    n = body.num_hinges
+    state = cpg.initial_state
+    d.ctrl[:] = 0.0
+    samples = [d.qpos[0:7].copy()]
+    last_control = last_sample = 0.0
+    target_index = 0
+    sides = None
+    while d.time < duration:
+        if d.time >= last_control + 0.2:
+            state = cpg.step(state)
+            targets = cpg.targets(state)
+            if task == "navigation":
+                if sides is None:
+                    sides = tasks.classify_sides(d.xanchor[1 : 1 + n, 0])
+                xy = samples[-1][:2]
+                target_index = tasks.advance_target(target_index, xy, sem.target_reached)
+                targets = tasks.steer(targets, target_index, xy, *sides)
+            for i in range(n):
+                d.ctrl[2 * i] = targets[i]
+                d.ctrl[2 * i + 1] = 0.0
+            last_control = math.floor(d.time / 0.2) * 0.2
+        if d.time >= last_sample + 0.2:
+            samples.append(d.qpos[0:7].copy())
+            last_sample = int(d.time / 0.2) * 0.2
+        mujoco.mj_step(m, d)
+    samples.append(d.qpos[0:7].copy())
+    return np.array(samples)
+
+
+@pytest.mark.parametrize("task", ["rotation", "navigation"])
+def test_runner_matches_hand_rolled_loop(task: str) -> None:
+    body = golden_body()
+    p = params_for(body, 1) * 3.0  # strong oscillation so the robot moves and steering matters
+    ep = run_episode(body, p, task, REFERENCE, REF_PHYSICS, duration=2.0)
+    ref = _hand_rolled(body, p, task, REFERENCE, REF_PHYSICS, 2.0)
+    np.testing.assert_array_equal(ep.positions, ref[:, 0:3])
+    np.testing.assert_array_equal(ep.quaternions, ref[:, 3:7])
+    assert np.ptp(ep.positions[:, 0]) > 1e-4  # it did move
+
+
+def test_steering_changes_the_trajectory() -> None:
+    """Navigation steering must be active: the same brain without it (rotation task) moves differently."""
+    body = golden_body()
+    p = params_for(body, 1) * 3.0
+    nav = simulate(body, p, "navigation", REFERENCE, CHEAP, duration=2.0)
+    rot = simulate(body, p, "rotation", REFERENCE, CHEAP, duration=2.0)
+    np.testing.assert_array_equal(nav.positions[:2], rot.positions[:2])  # identical before the first tick acts
+    assert not np.array_equal(nav.positions, rot.positions)
+
+
+def test_zero_hinge_robot_stands_still() -> None:
+    # symmetric and flat (a brick rolled by π/2 is 2.6 mm taller than the core and tips the robot)
+    body = build_body([(T.CORE, -1, -1, 0), (T.BRICK, 0, 0, 0), (T.BRICK, 0, 2, 0)])
+    ep = run_episode(body, np.zeros(0), "rotation", REFERENCE, REF_PHYSICS, duration=1.0)
+    np.testing.assert_allclose(ep.positions[:, :2], 0.0, atol=1e-6)
+    np.testing.assert_allclose(ep.positions[:, 2], 0.03015, atol=2e-3)
+    np.testing.assert_allclose(np.abs(ep.quaternions @ [0, 0, 0, 1]), 1.0, atol=1e-6)
+    assert ep.fitness == pytest.approx(0.0, abs=1e-4)
+
+
+@pytest.mark.parametrize("sem", [REFERENCE, CLEAN], ids=["reference", "clean"])
+@pytest.mark.parametrize("task", ["navigation", "rotation"])
+def test_fitness_finite(task: str, sem) -> None:
+    body = golden_body()
+    ep = run_episode(body, params_for(body, 2), task, sem, CHEAP, duration=2.0)
+    assert np.isfinite(ep.fitness)
+    assert ep.fitness == pytest.approx(float(tasks.fitness(task, ep.positions, ep.quaternions, sem)))
+
+
+def test_default_duration_from_semantics() -> None:
+    body = build_body([(T.CORE, -1, -1, 0)])
+    short = dataclasses.replace(REFERENCE, rotation_duration=1.0)
+    ep = run_episode(body, np.zeros(0), "rotation", short, CHEAP)
+    assert ep.positions.shape[0] == 6  # 0, 0.2, ..., 0.8, final
+
+
+def test_deterministic() -> None:
+    body = golden_body()
+    p = params_for(body, 3)
+    a = run_episode(body, p, "navigation", REFERENCE, CHEAP, duration=2.0)
+    b = run_episode(body, p, "navigation", REFERENCE, CHEAP, duration=2.0)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.quaternions, b.quaternions)
+    assert a.fitness == b.fitness
+
+
+def test_model_xml_override() -> None:
+    body = golden_body()
+    p = params_for(body, 4)
+    xml = model.mjcf(body, REFERENCE, CHEAP)
+    a = run_episode(body, p, "rotation", REFERENCE, CHEAP, duration=1.0, model_xml=xml)
+    b = run_episode(body, p, "rotation", REFERENCE, CHEAP, duration=1.0)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    with pytest.raises(ValueError):
+        run_episode(build_body([(T.CORE, -1, -1, 0)]), np.zeros(0), "rotation", REFERENCE, CHEAP, 1.0, model_xml=xml)
+
+
+@pytest.mark.slow
+def test_reference_rotation_episode_30s() -> None:
+    body = golden_body()
+    ep = run_episode(body, params_for(body, 5), "rotation", REFERENCE, REF_PHYSICS)
+    assert ep.positions.shape == (151, 3)
+    assert ep.times[-1] == pytest.approx(30.0005)
+    assert np.isfinite(ep.fitness)
+
+
+def test_divergence_is_reported(tmp_path, monkeypatch) -> None:
+    """Explicit Euler at 10 ms blows up on these light servo bodies (SPEC §10); MuJoCo then resets the
+    data, so the runner stops, marks the episode and scores it NaN (SPEC row 20 ranks it last)."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to ./MUJOCO_LOG.TXT
+    body = golden_body()
+    ep = run_episode(body, np.full(4, 3.0), "rotation", REFERENCE, Physics(integrator="Euler", timestep=0.01), 2.0)
+    assert ep.diverged and math.isnan(ep.fitness)
+    assert np.isnan(ep.positions[-1]).all()
