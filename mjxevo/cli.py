@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
@@ -10,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mjxevo.config import PROFILES, TASKS, ConfigError, Physics, semantics
+from mjxevo.config import PROFILES, TASKS, ConfigError, Physics, load_episode_config, semantics
 
 
 def _add_genome_args(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--genome", type=Path, help="a body genome file written by mjxevo (MultiNEAT JSON text)")
     src.add_argument("--seed", type=int, default=None, help="decode a random initial genome drawn with this seed (default 0)")
-    p.add_argument("--profile", choices=PROFILES, default="reference", help="semantics profile (SPEC §0), default reference")
+    p.add_argument("--profile", choices=PROFILES, default=None, help="semantics profile (SPEC §0), default reference")
     p.add_argument("--write-genome", type=Path, help="also write the genome to this file")
 
 
@@ -32,7 +33,14 @@ def _load_body(args: argparse.Namespace):
         genome = body_genotype.random_initial_genome(rng)
     if args.write_genome is not None:
         body_genotype.write_genome(genome, args.write_genome)
-    return genome, develop(genome, semantics(args.profile).cppn_rule)
+    return genome, develop(genome, _semantics(args).cppn_rule)
+
+
+def _semantics(args: argparse.Namespace):
+    config = getattr(args, "episode_config", None)
+    if config is not None and args.profile is None:
+        return config.semantics
+    return semantics(args.profile or "reference")
 
 
 def cmd_body(args: argparse.Namespace) -> int:
@@ -66,9 +74,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from mjxevo.model import mjcf
     from mjxevo.sim.cpu import run_episode
 
+    config = args.episode_config = load_episode_config(args.config) if args.config is not None else None
     _, body = _load_body(args)
-    sem = semantics(args.profile)
-    physics = Physics(integrator=args.integrator, timestep=args.timestep, self_collision=not args.no_self_collision)
+    sem = _semantics(args)
+    physics = config.physics if config is not None else Physics()
+    overrides = {k: getattr(args, k) for k in ("integrator", "timestep") if getattr(args, k) is not None}
+    if args.no_self_collision:
+        overrides["self_collision"] = False
+    physics = dataclasses.replace(physics, **overrides)
+    args.task = args.task or (config.task if config is not None else "rotation")
+    if args.duration is None and config is not None:
+        args.duration = config.duration
     layout = brain_layout(body)
     params = extract_params(layout, _load_brain(args, layout))
     xml = mjcf(body, sem, physics)
@@ -81,7 +97,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         tmp.replace(args.trajectory)
     result = {
         "task": args.task,
-        "profile": args.profile,
+        "profile": sem.profile,
         "modules": body.num_modules,
         "hinges": body.num_hinges,
         "duration": float(episode.times[-1]),
@@ -109,13 +125,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="run one robot with one brain on one task on CPU MuJoCo", description="Run one episode of one robot on CPU MuJoCo (C) and print its fitness as JSON.")
     _add_genome_args(p)
-    p.add_argument("--task", choices=TASKS, default="rotation", help="task (default rotation)")
+    p.add_argument("--config", type=Path, help="episode config YAML (profile, task, physics; see configs/episode/)")
+    p.add_argument("--task", choices=TASKS, default=None, help="task (default: the config's, else rotation)")
     brain = p.add_mutually_exclusive_group()
     brain.add_argument("--brain", type=Path, help="brain genotype: .npy or text file of 6762 numbers")
     brain.add_argument("--brain-seed", type=int, default=0, help="random N(0,1) brain genotype from this seed (default 0)")
     p.add_argument("--duration", type=float, default=None, help="episode length in s (default: the profile's for the task)")
-    p.add_argument("--integrator", default="RK4", choices=["RK4", "Euler", "implicit", "implicitfast"], help="default RK4 (the reference physics)")
-    p.add_argument("--timestep", type=float, default=0.0005, help="physics timestep in s (default 0.0005)")
+    p.add_argument("--integrator", default=None, choices=["RK4", "Euler", "implicit", "implicitfast"], help="default: the config's, else RK4 (the reference physics)")
+    p.add_argument("--timestep", type=float, default=None, help="physics timestep in s (default: the config's, else 0.0005)")
     p.add_argument("--no-self-collision", action="store_true", help="robot-floor contacts only")
     p.add_argument("--trajectory", type=Path, help="write the 5 Hz trajectory (.npz: times, positions, quaternions, fitness)")
     p.add_argument("--mjcf", type=Path, help="write the robot's MJCF to this file")

@@ -112,8 +112,11 @@ CONTROL_PERIOD = 0.2  # s: 5 Hz control and sampling (SPEC §1.7)
 
 
 # --- validated loading ----------------------------------------------------------------------------
-def from_mapping(cls: type, data: Any, where: str) -> Any:
-    """Build dataclass `cls` from a mapping, rejecting unknown fields and wrong types by name."""
+def from_mapping(cls: type, data: Any, where: str, required: tuple[str, ...] = ()) -> Any:
+    """Build dataclass `cls` from a mapping, rejecting unknown fields and wrong types by name.
+
+    Fields without a default, and those named in `required`, must be present.
+    """
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
@@ -124,7 +127,7 @@ def from_mapping(cls: type, data: Any, where: str) -> Any:
     values = {}
     for name, f in fields.items():
         if name not in data:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            if name in required or (f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING):
                 raise ConfigError(f"{where}: missing required field {name!r}")
             continue
         values[name] = _coerce(hints[name], data[name], f"{where}.{name}")
@@ -193,3 +196,49 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
     return data
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeConfig:
+    """One simulated episode: what `mjxevo simulate --config FILE` reads.
+
+    YAML fields: `profile`, `task` and `physics` (with at least `integrator` and `timestep`) are
+    required; `duration` (s, default: the profile's for the task) and `semantics` (per-field overrides
+    of the profile) are optional.
+    """
+
+    semantics: Semantics
+    physics: Physics
+    task: str
+    duration: float | None = None
+
+
+def load_episode_config(path: str | Path) -> EpisodeConfig:
+    data = load_yaml(path)
+    where = str(path)
+    known = {"profile", "task", "duration", "semantics", "physics"}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    for name in ("profile", "task", "physics"):
+        if name not in data:
+            raise ConfigError(f"{where}: missing required field {name!r}")
+    profile = _coerce(str, data["profile"], f"{where}: profile")
+    task = _coerce(str, data["task"], f"{where}: task")
+    try:
+        check_task(task)
+        overrides = data.get("semantics") or {}
+        if not isinstance(overrides, Mapping):
+            raise ConfigError("semantics: expected a mapping of overrides")
+        if "profile" in overrides:
+            raise ConfigError("semantics.profile: set the profile at the top level")
+        sem = semantics(profile, **overrides)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    physics = from_mapping(Physics, data["physics"], f"{where}: physics", required=("integrator", "timestep"))
+    duration = data.get("duration")
+    if duration is not None:
+        duration = _coerce(float, duration, f"{where}: duration")
+        if duration <= 0:
+            raise ConfigError(f"{where}: duration must be > 0, got {duration}")
+    return EpisodeConfig(sem, physics, task, duration)
