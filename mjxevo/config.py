@@ -98,15 +98,33 @@ class Physics:
     tolerance: float = 1e-8
     cone: Literal["pyramidal", "elliptic"] = "pyramidal"
     self_collision: bool = True  # robot geoms of different, non-adjacent bodies collide (SPEC §1.5)
+    # MJX-only contact caps (MJCF custom numerics; C MuJoCo ignores them). None = no cap.
+    max_contact_points: int | None = None
+    max_geom_pairs: int | None = None
 
     def __post_init__(self) -> None:
         if not self.timestep > 0:
             raise ConfigError(f"physics.timestep must be > 0, got {self.timestep}")
         if self.iterations < 1 or self.ls_iterations < 1:
             raise ConfigError("physics.iterations and physics.ls_iterations must be >= 1")
+        for name in ("max_contact_points", "max_geom_pairs"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise ConfigError(f"physics.{name} must be >= 1 or null, got {value}")
 
 
 REFERENCE_PHYSICS = Physics()
+
+# Named physics settings. `reference` is the published runs' physics; the others are candidates of
+# the fidelity study (benchmarks/fidelity.py), whose results chose `fast` (see README).
+PHYSICS_PRESETS: dict[str, Physics] = {
+    "reference": REFERENCE_PHYSICS,
+    "implicit2ms": Physics(integrator="implicitfast", timestep=0.002, iterations=4, ls_iterations=4),
+    "implicit5ms": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4),
+    "implicit2ms_floor": Physics(integrator="implicitfast", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
+    "implicit5ms_floor": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False),
+    "rk4_2ms_floor": Physics(integrator="RK4", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
+}
 
 CONTROL_PERIOD = 0.2  # s: 5 Hz control and sampling (SPEC §1.7)
 

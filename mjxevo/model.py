@@ -342,5 +342,10 @@ def mjcf(body: Body, semantics: Semantics, physics: Physics) -> str:
             lines.append(f'    <position name="pos{d}" joint="hinge{d}" kp="{cat.ACTUATOR_KP!r}"/>')
             lines.append(f'    <velocity name="vel{d}" joint="hinge{d}" kv="{cat.ACTUATOR_KV!r}"/>')
         lines.append("  </actuator>")
+    caps = [(n, getattr(physics, n)) for n in ("max_contact_points", "max_geom_pairs")]
+    if any(v is not None for _, v in caps):
+        lines.append("  <custom>")
+        lines += [f'    <numeric name="{n}" data="{v}"/>' for n, v in caps if v is not None]
+        lines.append("  </custom>")
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"

@@ -1,0 +1,142 @@
+"""Fidelity study: fitness of random body/brain pairs under a candidate physics against the reference.
+
+    python benchmarks/fidelity.py run --task rotation --physics reference --pairs 200 --out R.json
+    python benchmarks/fidelity.py run --task rotation --physics fast --engine mjx --out F.json
+    python benchmarks/fidelity.py compare R.json F.json [more.json ...]
+
+Pairs are deterministic in --seed: bodies from random initial genomes with 0-20 extra mutations, kept
+only if they have a hinge (hinge-less robots are not simulated, SPEC §4.2), and N(0, 1) brains. The
+`reference` semantics profile is used throughout; only the physics differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from mjxevo.body import develop
+from mjxevo.body import genotype as G
+from mjxevo.brain import brain_layout, extract_params
+from mjxevo.brain import genotype as B
+from mjxevo.config import PHYSICS_PRESETS, Physics, semantics
+
+
+def make_pairs(n: int, seed: int) -> list[tuple[str, np.ndarray]]:
+    """(serialized genome, CPG parameter vector) pairs."""
+    rng = np.random.default_rng(seed)
+    db = G.innovation_database()
+    out = []
+    while len(out) < n:
+        g = G.random_initial_genome(rng, db)
+        for _ in range(int(rng.integers(0, 21))):
+            g = G.mutate(g, db, G.draw_multineat_seed(rng))
+        body = develop(g)
+        brain = B.random_genotype(rng)
+        if body.num_hinges == 0:
+            continue
+        out.append((G.serialize(g), extract_params(brain_layout(body), brain)))
+    return out
+
+
+def _cpu_one(job: tuple[str, np.ndarray, str, dict, float | None]) -> float:
+    from mjxevo.sim.cpu import run_episode
+
+    text, params, task, physics, duration = job
+    body = develop(G.deserialize(text))
+    return float(run_episode(body, params, task, semantics("reference"), Physics(**physics), duration=duration).fitness)
+
+
+def run(args: argparse.Namespace) -> None:
+    physics = PHYSICS_PRESETS[args.physics]
+    pairs = make_pairs(args.pairs, args.seed)
+    t0 = time.perf_counter()
+    if args.engine == "cpu":
+        jobs = [(t, p, args.task, dataclasses.asdict(physics), args.duration) for t, p in pairs]
+        with ProcessPoolExecutor(args.workers or os.cpu_count()) as pool:
+            fitness = list(pool.map(_cpu_one, jobs, chunksize=1))
+    else:
+        from mjxevo.sim.engine import Engine
+
+        engine = Engine(physics=physics, semantics=semantics("reference"))
+        bodies = [develop(G.deserialize(t)) for t, _ in pairs]
+        res = engine.evaluate(bodies, [p[None, :] for _, p in pairs], args.task, duration=args.duration)
+        fitness = [float(f[0]) for f in res.fitness]
+    wall = time.perf_counter() - t0
+    import mujoco
+
+    result = {
+        "task": args.task,
+        "physics_preset": args.physics,
+        "physics": dataclasses.asdict(physics),
+        "engine": args.engine,
+        "pairs": args.pairs,
+        "seed": args.seed,
+        "duration": args.duration or semantics("reference").duration(args.task),
+        "fitness": fitness,
+        "wall_s": wall,
+        "mujoco": mujoco.__version__,
+        "host": platform.node(),
+        "cpus": os.cpu_count(),
+        "command": " ".join(sys.argv),
+    }
+    tmp = Path(str(args.out) + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(args.out)
+    print(f"{args.task} {args.physics} {args.engine}: {len(fitness)} pairs in {wall:.1f} s -> {args.out}")
+
+
+def compare(args: argparse.Namespace) -> None:
+    from scipy.stats import spearmanr
+
+    ref = json.loads(Path(args.reference).read_text())
+    f0 = np.array(ref["fitness"])
+    print(f"reference: {args.reference} ({ref['task']}, {ref['physics_preset']}, {ref['engine']}, n={len(f0)})")
+    print(f"{'candidate':40s} {'spearman':>9s} {'median|d|':>10s} {'ref |f| med':>11s} {'nonfinite':>9s} {'wall s':>8s}")
+    rows = []
+    for path in args.candidates:
+        c = json.loads(Path(path).read_text())
+        if c["task"] != ref["task"] or c["seed"] != ref["seed"]:
+            raise SystemExit(f"{path}: task/seed differ from the reference")
+        f1 = np.array(c["fitness"])[: len(f0)]
+        ok = np.isfinite(f1) & np.isfinite(f0[: len(f1)])
+        rho = float(spearmanr(f0[: len(f1)][ok], f1[ok]).statistic)
+        mad = float(np.median(np.abs(f0[: len(f1)][ok] - f1[ok])))
+        rows.append({"candidate": path, "physics_preset": c["physics_preset"], "engine": c["engine"], "spearman": rho, "median_abs_diff": mad, "nonfinite": int((~ok).sum()), "wall_s": c["wall_s"]})
+        print(f"{c['physics_preset'] + ' / ' + c['engine']:40s} {rho:9.3f} {mad:10.4f} {np.median(np.abs(f0)):11.4f} {int((~ok).sum()):9d} {c['wall_s']:8.1f}")
+    if args.out:
+        Path(args.out).write_text(json.dumps({"reference": args.reference, "task": ref["task"], "rows": rows}, indent=1))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--task", choices=["navigation", "rotation"], required=True)
+    r.add_argument("--physics", choices=sorted(PHYSICS_PRESETS), default="reference")
+    r.add_argument("--engine", choices=["cpu", "mjx"], default="cpu")
+    r.add_argument("--pairs", type=int, default=200)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--duration", type=float, default=None)
+    r.add_argument("--workers", type=int, default=None)
+    r.add_argument("--out", type=Path, required=True)
+    r.set_defaults(func=run)
+    c = sub.add_parser("compare")
+    c.add_argument("reference")
+    c.add_argument("candidates", nargs="+")
+    c.add_argument("--out", type=Path)
+    c.set_defaults(func=compare)
+    args = p.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,114 @@
+"""The jitted episode: a `lax.scan` over 5 Hz ticks, each a loop of MJX physics steps (SPEC §1.7).
+
+Per tick: physics steps up to the tick, then control (CPG map, targets, steering for navigation),
+then the sample. The tick pattern comes from `timing.episode_schedule`, the same float64 schedule the
+CPU runner follows, so both engines step, control and sample at identical step indices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from mjxevo import tasks
+from mjxevo.config import Semantics, check_task
+from mjxevo.sim.timing import Schedule
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeBatch:
+    """Per-episode inputs of one template group (leading axis E = episodes).
+
+    Attributes:
+      fields: robot model fields (templates.ROBOT_FIELDS), each (E, ...) shaped like the template's.
+      cpg_matrix: (E, 2H, 2H) discrete CPG map in DoF order, zero-padded past the robot's hinges.
+      cpg_state: (E, 2H) initial CPG state, zero past the robot's hinges.
+      dof_actuator: (E, H) template position-actuator id of each DoF, nu (out of range) when unused.
+      dof_joint: (E, H) template joint id of each DoF (0 when unused; masked).
+      dof_mask: (E, H) which DoFs exist.
+    """
+
+    fields: dict[str, jax.Array]
+    cpg_matrix: jax.Array
+    cpg_state: jax.Array
+    dof_actuator: jax.Array
+    dof_joint: jax.Array
+    dof_mask: jax.Array
+
+
+jax.tree_util.register_dataclass(
+    EpisodeBatch, data_fields=["fields", "cpg_matrix", "cpg_state", "dof_actuator", "dof_joint", "dof_mask"], meta_fields=[]
+)
+
+
+def segments(schedule: Schedule) -> np.ndarray:
+    """Physics steps before each tick (control + sample) and, last, before the final sample."""
+    s = schedule.sample_steps
+    if not np.array_equal(schedule.control_steps, s[1:-1]):
+        raise ValueError("the rollout assumes every in-loop sample coincides with a control call")
+    return np.diff(s).astype(np.int32)
+
+
+def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: Semantics, num_hinges: int):
+    """A function EpisodeBatch -> (fitness (E,), samples (E, S, 7)), to be jitted."""
+    check_task(task)
+    seg = jnp.asarray(segments(schedule))
+    navigation = task == "navigation"
+    output = semantics.cpg_output
+    rule = semantics.target_reached
+    H = num_hinges
+    data0 = mjx.make_data(template)
+
+    def episode(fields: dict[str, jax.Array], cpg_matrix, cpg_state, dof_actuator, dof_joint, dof_mask):
+        m = template.tree_replace(fields)
+        d = data0.replace(qpos=fields["qpos0"])
+
+        def physics(n, d):
+            return jax.lax.fori_loop(0, n, lambda _, d: mjx.step(m, d), d)
+
+        def tick(carry, inp):
+            d, s, last_xy, target, is_left, is_right = carry
+            n, first = inp
+            d = physics(n, d)
+            s = cpg_matrix @ s
+            x = s[:H]
+            targets = (jnp.clip(x, -1.0, 1.0) if output == "clip" else jnp.tanh(x)) * dof_mask
+            if navigation:
+                new_left, new_right = tasks.classify_sides(d.xanchor[dof_joint, 0], xp=jnp)
+                is_left = jnp.where(first, new_left & dof_mask, is_left)
+                is_right = jnp.where(first, new_right & dof_mask, is_right)
+                target = tasks.advance_target(target, last_xy, rule, xp=jnp)
+                targets = tasks.steer(targets, target, last_xy, is_left, is_right, xp=jnp)
+            ctrl = jnp.zeros(template.nu, d.ctrl.dtype).at[dof_actuator].set(targets, mode="drop")
+            d = d.replace(ctrl=ctrl)
+            sample = d.qpos[:7]
+            return (d, s, sample[:2], target, is_left, is_right), sample
+
+        no = jnp.zeros(H, bool)
+        carry = (d, cpg_state, d.qpos[:2], jnp.int32(0), no, no)
+        firsts = jnp.arange(seg.shape[0] - 1) == 0
+        carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
+        d = physics(seg[-1], carry[0])
+        samples = jnp.concatenate([d0_sample(fields), samples, d.qpos[None, :7]], axis=0)
+        f = tasks.fitness(task, samples[:, :3], samples[:, 3:7], semantics, xp=jnp)
+        ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples))
+        return jnp.where(ok, f, -jnp.inf), samples
+
+    def d0_sample(fields):
+        return fields["qpos0"][None, :7]
+
+    def rollout(batch: EpisodeBatch) -> tuple[jax.Array, jax.Array]:
+        chex.assert_rank(batch.cpg_matrix, 3)
+        chex.assert_shape(batch.cpg_state, (batch.cpg_matrix.shape[0], 2 * H))
+        return jax.vmap(episode)(
+            batch.fields, batch.cpg_matrix, batch.cpg_state, batch.dof_actuator, batch.dof_joint, batch.dof_mask
+        )
+
+    return rollout

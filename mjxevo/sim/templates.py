@@ -1,0 +1,320 @@
+"""Fixed-shape template models: robots of different bodies in one compiled MJX program (SPEC §10).
+
+A template is a hinge tree (`hinge_trees`) with a fixed number of box-geom slots per rigid body. A robot
+is placed into the smallest template that contains its hinge tree: its exact MJCF is compiled by C
+MuJoCo (which yields every derived constant), and those arrays are scattered into the template's slots.
+Unused slots are inert: bodies have zero mass and inertia, their hinge has armature 1 and no actuator
+gain; geoms are tiny, sit inside a real box of their body, and have margin -1e3, so every contact
+involving them has includemargin <= -1e3 and is never active (MJX sums the two margins).
+
+Static flags (sameframe, simple, limited, contype/conaffinity, option flags) come from the template
+alone, which is compiled with generic poses so that no flag depends on a robot's values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from mjxevo.body.modules import ACTUATOR_KP, ACTUATOR_KV, HINGE_RANGE
+from mjxevo.body.tree import Body
+from mjxevo.config import Physics, Semantics
+from mjxevo.model import mjcf
+from mjxevo.sim import hinge_trees as ht
+
+PAD_MARGIN = -1.0e3
+PAD_HALF_SIZE = 1.0e-4
+PAD_ARMATURE = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Template:
+    """A template tree and its geom slots per node (pre-order)."""
+
+    tree: ht.Tree
+    geom_slots: tuple[int, ...]
+
+    @property
+    def num_hinges(self) -> int:
+        return ht.num_hinges(self.tree)
+
+    @property
+    def num_geoms(self) -> int:
+        return sum(self.geom_slots)
+
+    @functools.cached_property
+    def parents(self) -> list[int]:
+        return ht.preorder_parents(self.tree)
+
+
+# --- the library ----------------------------------------------------------------------------------
+def _node_children(t: ht.Tree) -> list[int]:
+    out: list[int] = []
+
+    def visit(n: ht.Tree) -> None:
+        out.append(len(n))
+        for c in n:
+            visit(c)
+
+    visit(t)
+    return out
+
+
+def _node_bricks(t: ht.Tree) -> list[int]:
+    """Bricks each node needs to carry its child hinges (a brick uses a slot and adds three)."""
+    out: list[int] = []
+
+    def visit(n: ht.Tree, base: int) -> None:
+        out.append(max(0, math.ceil((len(n) - base) / 2)))
+        for c in n:
+            visit(c, ht.HINGE_SLOTS)
+
+    visit(t, ht.CORE_SLOTS)
+    return out
+
+
+def max_boxes(t: ht.Tree, max_modules: int = ht.MAX_NON_CORE_MODULES) -> list[int]:
+    """Most boxes any robot with hinge tree t can have on each rigid body (pre-order): its own boxes
+    (core 1; servo 2), one frame box per child hinge, the bricks it needs, plus every brick the module
+    budget leaves free."""
+    free = max_modules - ht.num_hinges(t) - ht.min_bricks(t)
+    return [
+        (1 if k == 0 else 2) + c + b + free
+        for k, (c, b) in enumerate(zip(_node_children(t), _node_bricks(t)))
+    ]
+
+
+def tiered_cover(trees: Sequence[ht.Tree], max_hinges: int, slack: float) -> list[ht.Tree]:
+    """Greedy cover in which a tree of h hinges only joins templates of at most
+    min(max_hinges, h + max(1, ceil(slack * h))) hinges, so padding per robot stays bounded."""
+
+    def cap(t: ht.Tree) -> int:
+        h = ht.num_hinges(t)
+        return max(h, min(max_hinges, h + max(1, math.ceil(slack * h))))
+
+    uncovered = sorted(set(trees), key=lambda t: (-ht.size(t), t))
+    templates: list[ht.Tree] = []
+    while uncovered:
+        template, limit = uncovered[0], cap(uncovered[0])
+        while True:
+            best = None
+            for t in uncovered:
+                if ht.embeds(t, template):
+                    continue
+                merged = ht.supertree(template, t)
+                lim = min(limit, cap(t))
+                if ht.num_hinges(merged) > lim:
+                    continue
+                gained = sum(1 for u in uncovered if ht.embeds(u, merged) and ht.num_hinges(merged) <= cap(u))
+                key = (ht.size(merged) - ht.size(template), -gained, merged)
+                if best is None or key < best[0]:
+                    best = (key, merged, lim)
+            if best is None:
+                break
+            _, template, limit = best
+        templates.append(template)
+        uncovered = [u for u in uncovered if not (ht.embeds(u, template) and ht.num_hinges(template) <= cap(u))]
+    return sorted(set(templates), key=lambda t: (ht.size(t), t))
+
+
+@dataclasses.dataclass(frozen=True)
+class TemplateLibrary:
+    """Templates sorted by size; every hinge tree of <= 9 non-core modules fits one."""
+
+    templates: tuple[Template, ...]
+    max_hinges: int
+    slack: float
+
+    @staticmethod
+    def build(max_hinges: int = 12, slack: float = 0.34) -> TemplateLibrary:
+        """Deterministic: the same arguments give the same library."""
+        trees = ht.enumerate_hinge_trees()
+        tpl_trees = tiered_cover(trees, max_hinges, slack)
+        slots = {t: [0] * ht.size(t) for t in tpl_trees}
+        lib = [Template(t, ()) for t in tpl_trees]
+        for t in trees:  # geom slots: the worst case over the trees each template serves
+            i = _smallest(t, lib)
+            emb = ht.embedding(t, lib[i].tree)
+            for u, v in enumerate(emb):
+                slots[lib[i].tree][v] = max(slots[lib[i].tree][v], max_boxes(t)[u])
+        # Slots of nodes that no assigned tree uses still need one (inert) geom.
+        return TemplateLibrary(
+            tuple(Template(t, tuple(max(1, s) for s in slots[t])) for t in tpl_trees), max_hinges, slack
+        )
+
+    def index(self, tree: ht.Tree) -> int:
+        return _smallest(tree, list(self.templates))
+
+
+def _smallest(tree: ht.Tree, templates: Sequence[Template]) -> int:
+    for i, tpl in enumerate(templates):
+        if ht.embeds(tree, tpl.tree):
+            return i
+    raise ValueError(f"no template contains this hinge tree of {ht.num_hinges(tree)} hinges")
+
+
+# --- template skeleton model ------------------------------------------------------------------------
+def template_mjcf(template: Template, semantics: Semantics, physics: Physics) -> str:
+    """The template's MJCF with generic (non-identity, non-zero) poses: only its structure is used."""
+    contact = 'contype="1" conaffinity="1"' if physics.self_collision else 'contype="2" conaffinity="1"'
+    limited = semantics.actuator_force_limit is not None
+    force = f' actuatorfrcrange="-{semantics.actuator_force_limit!r} {semantics.actuator_force_limit!r}"' if limited else ""
+    kids: dict[int, list[int]] = {}
+    for n, p in enumerate(template.parents):
+        kids.setdefault(p, []).append(n)
+    lines: list[str] = []
+    generic_quat = "0.9 0.1 0.2 0.3"
+
+    def body(n: int, indent: str) -> None:
+        lines.append(f'{indent}<body name="node{n}" pos="0.011 0.012 0.013" quat="{generic_quat}">')
+        if n == 0:
+            lines.append(f"{indent}  <freejoint/>")
+        else:
+            lines.append(
+                f'{indent}  <joint name="hinge{n}" type="hinge" axis="0 1 0" limited="true" '
+                f'range="{-HINGE_RANGE!r} {HINGE_RANGE!r}"{force}/>'
+            )
+        lines.append(
+            f'{indent}  <inertial pos="0.001 0.002 0.003" mass="0.1" '
+            f'fullinertia="2e-4 3e-4 4e-4 1e-6 2e-6 3e-6"/>'
+        )
+        for g in range(template.geom_slots[n]):
+            lines.append(
+                f'{indent}  <geom name="n{n}g{g}" type="box" size="0.01 0.012 0.014" pos="0.001 0.002 0.003" '
+                f'quat="{generic_quat}" friction="0.7 0.1 0.1" {contact} condim="3"/>'
+            )
+        for c in kids.get(n, []):
+            body(c, indent + "  ")
+        lines.append(f"{indent}</body>")
+
+    o = physics
+    lines.append('<mujoco model="template">')
+    lines.append('  <compiler angle="radian" inertiafromgeom="false"/>')
+    lines.append(
+        f'  <option timestep="{o.timestep!r}" integrator="{o.integrator}" solver="{o.solver}" '
+        f'iterations="{o.iterations}" ls_iterations="{o.ls_iterations}" tolerance="{o.tolerance!r}" '
+        f'cone="{o.cone}" gravity="0 0 -9.81"/>'
+    )
+    lines.append("  <worldbody>")
+    lines.append('    <geom name="floor" type="plane" size="10 10 1"/>')
+    body(0, "    ")
+    lines.append("  </worldbody>")
+    if template.num_hinges:
+        lines.append("  <actuator>")
+        for n in range(1, ht.size(template.tree)):
+            lines.append(f'    <position joint="hinge{n}" kp="{ACTUATOR_KP!r}"/>')
+            lines.append(f'    <velocity joint="hinge{n}" kv="{ACTUATOR_KV!r}"/>')
+        lines.append("  </actuator>")
+    caps = [(k, getattr(o, k)) for k in ("max_contact_points", "max_geom_pairs")]
+    if any(v is not None for _, v in caps):
+        lines.append("  <custom>")
+        lines += [f'    <numeric name="{k}" data="{v}"/>' for k, v in caps if v is not None]
+        lines.append("  </custom>")
+    lines.append("</mujoco>")
+    return "\n".join(lines)
+
+
+# Per-robot model fields (all jax.Array leaves of mjx.Model): what differs between robots of a template.
+BODY_FIELDS = ("body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass", "body_inertia", "body_invweight0", "body_subtreemass")
+JOINT_FIELDS = ("jnt_pos", "jnt_axis", "jnt_range", "jnt_actfrcrange")
+DOF_FIELDS = ("dof_armature", "dof_damping", "dof_invweight0", "dof_M0")
+GEOM_FIELDS = ("geom_size", "geom_pos", "geom_quat", "geom_friction", "geom_margin", "geom_rbound", "geom_aabb")
+ACTUATOR_FIELDS = ("actuator_gainprm", "actuator_biasprm")
+ROBOT_FIELDS = BODY_FIELDS + JOINT_FIELDS + DOF_FIELDS + GEOM_FIELDS + ACTUATOR_FIELDS + ("qpos0",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Placement:
+    """One robot in its template: model fields (numpy, template-shaped) and index maps.
+
+    Attributes:
+      template: index into the library.
+      fields: ROBOT_FIELDS -> array shaped like the template model's field.
+      dof_joint: (H,) template joint id of the robot's DoF k (H = template hinges; -1 past the robot's).
+      dof_actuator: (H,) template position-actuator id of DoF k (-1 past the robot's).
+      num_dofs: the robot's hinge count.
+    """
+
+    template: int
+    fields: dict[str, np.ndarray]
+    dof_joint: np.ndarray
+    dof_actuator: np.ndarray
+    num_dofs: int
+
+
+def place(
+    body: Body, library: TemplateLibrary, template_model: Sequence[mujoco.MjModel], semantics: Semantics, physics: Physics
+) -> Placement:
+    """Scatter the body's exact compiled model into the smallest template containing it."""
+    tree, order = ht.hinge_tree(body)
+    ti = library.index(tree)
+    tpl = library.templates[ti]
+    tm = template_model[ti]
+    em = mujoco.MjModel.from_xml_string(mjcf(body, semantics, physics))
+    emb = ht.embedding(tree, tpl.tree)
+    f = {name: np.array(getattr(tm, name), copy=True) for name in ROBOT_FIELDS}
+
+    # Inert defaults for everything; used slots are overwritten below.
+    f["body_mass"][1:] = 0.0
+    f["body_inertia"][1:] = 0.0
+    f["body_pos"][1:] = 0.0
+    f["body_quat"][1:] = (1.0, 0.0, 0.0, 0.0)
+    f["body_ipos"][1:] = 0.0
+    f["body_iquat"][1:] = (1.0, 0.0, 0.0, 0.0)
+    f["body_subtreemass"][1:] = 0.0
+    f["dof_armature"][6:] = PAD_ARMATURE
+    f["dof_damping"][:] = 0.0
+    f["dof_invweight0"][6:] = 1.0 / PAD_ARMATURE
+    f["dof_M0"][6:] = PAD_ARMATURE
+    f["geom_size"][1:] = PAD_HALF_SIZE
+    f["geom_pos"][1:] = 0.0
+    f["geom_quat"][1:] = (1.0, 0.0, 0.0, 0.0)
+    f["geom_margin"][1:] = PAD_MARGIN
+    f["geom_rbound"][1:] = PAD_HALF_SIZE * math.sqrt(3)
+    f["geom_aabb"][1:] = np.tile([0, 0, 0, PAD_HALF_SIZE, PAD_HALF_SIZE, PAD_HALF_SIZE], 1)
+    f["actuator_gainprm"][:] = 0.0
+    f["actuator_biasprm"][:] = 0.0
+    f["jnt_pos"][1:] = 0.0
+    f["jnt_axis"][1:] = (0.0, 1.0, 0.0)
+
+    H = tpl.num_hinges
+    dof_joint = np.full(H, -1, dtype=np.int32)
+    dof_actuator = np.full(H, -1, dtype=np.int32)
+    for u, rb in enumerate(order):
+        tb = 1 + emb[u]  # template body id (world is 0)
+        eb = 1 if rb == -1 else 2 + rb  # exact body id: world, origin, then servo bodies in DoF order
+        for name in BODY_FIELDS:
+            f[name][tb] = getattr(em, name)[eb]
+        ng = int(em.body_geomnum[eb])
+        if ng > tpl.geom_slots[emb[u]]:
+            raise AssertionError(f"template {ti} node {emb[u]} has {tpl.geom_slots[emb[u]]} geom slots, body needs {ng}")
+        eg, tg = int(em.body_geomadr[eb]), int(tm.body_geomadr[tb])
+        for name in GEOM_FIELDS:
+            f[name][tg : tg + ng] = getattr(em, name)[eg : eg + ng]
+        # Padding geoms of a used body sit at the centre of its first real box.
+        f["geom_pos"][tg + ng : tg + tpl.geom_slots[emb[u]]] = em.geom_pos[eg]
+        if rb == -1:
+            f["qpos0"][:7] = em.qpos0[:7]
+            f["dof_armature"][:6] = em.dof_armature[:6]
+            f["dof_invweight0"][:6] = em.dof_invweight0[:6]
+            f["dof_M0"][:6] = em.dof_M0[:6]
+            continue
+        tj, ej = int(tm.body_jntadr[tb]), 1 + rb
+        for name in JOINT_FIELDS:
+            f[name][tj] = getattr(em, name)[ej]
+        td, ed = int(tm.jnt_dofadr[tj]), int(em.jnt_dofadr[ej])
+        for name in DOF_FIELDS:
+            f[name][td] = getattr(em, name)[ed]
+        ta = 2 * (emb[u] - 1)  # template actuators: position, velocity per hinge node in pre-order
+        for name in ACTUATOR_FIELDS:
+            f[name][ta : ta + 2] = getattr(em, name)[2 * rb : 2 * rb + 2]
+        dof_joint[rb] = tj
+        dof_actuator[rb] = ta
+    # Unused bodies sit at their parent's origin (a core centre or a joint point, both inside a real box
+    # of the parent), so their tiny geoms never reach deeper than that box.
+    return Placement(ti, f, dof_joint, dof_actuator, body.num_hinges)
