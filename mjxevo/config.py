@@ -124,7 +124,9 @@ PHYSICS_PRESETS: dict[str, Physics] = {
     "implicit2ms_floor": Physics(integrator="implicitfast", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
     "implicit5ms_floor": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False),
     "rk4_2ms_floor": Physics(integrator="RK4", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
+    "implicit5ms_floor_mcp12": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False, max_contact_points=12),
 }
+PHYSICS_PRESETS["fast"] = PHYSICS_PRESETS["implicit5ms_floor_mcp12"]
 
 CONTROL_PERIOD = 0.2  # s: 5 Hz control and sampling (SPEC §1.7)
 

@@ -1,0 +1,230 @@
+"""Benchmark of the batched MJX engine against CPU MuJoCo (C) on the same bodies and brains.
+
+    python benchmarks/bench_engine.py --physics fast --runs 1 --out gen.json         # one generation
+    python benchmarks/bench_engine.py --physics fast --runs 80 --out sweep.json      # a sweep's worth
+    python benchmarks/bench_engine.py --physics reference --runs 1 --duration 0.4 --out ref.json
+    python benchmarks/bench_engine.py --padding 4 --physics fast --out pad.json       # templates vs exact
+
+The workload is `runs` x `bodies` random robots with at least one hinge (random initial genomes plus
+0-20 mutations, as a population drifts) x `candidates` random CPG vectors each: one RevDE iteration of
+one generation per run. Sim-s/s counts simulated episode seconds per wall second; steps/s counts
+physics steps (of the profile's timestep) per wall second. The CPU baseline runs `--cpu-episodes` of
+the same episodes with one process per core and is scaled to throughput.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import multiprocessing
+import os
+import platform
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from mjxevo.body import develop
+from mjxevo.body import genotype as G
+from mjxevo.brain import cpg_network
+from mjxevo.config import PHYSICS_PRESETS, Physics, semantics
+
+
+def workload(num_bodies: int, candidates: int, seed: int):
+    rng = np.random.default_rng(seed)
+    db = G.innovation_database()
+    bodies, texts, params = [], [], []
+    while len(bodies) < num_bodies:
+        g = G.random_initial_genome(rng, db)
+        for _ in range(int(rng.integers(0, 21))):
+            g = G.mutate(g, db, G.draw_multineat_seed(rng))
+        body = develop(g)
+        if body.num_hinges == 0:
+            continue
+        bodies.append(body)
+        texts.append(G.serialize(g))
+        params.append(rng.normal(size=(candidates, cpg_network(body).num_params)))
+    return bodies, texts, params
+
+
+def _cpu_episode(job) -> float:
+    from mjxevo.sim.cpu import run_episode
+
+    text, p, task, physics, duration = job
+    t0 = time.perf_counter()
+    run_episode(develop(G.deserialize(text)), p, task, semantics("reference"), Physics(**physics), duration=duration)
+    return time.perf_counter() - t0
+
+
+def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
+    jobs = []
+    rng = np.random.default_rng(1)
+    for k in range(episodes):
+        i = int(rng.integers(len(texts)))
+        jobs.append((texts[i], params[i][k % len(params[i])], task, dataclasses.asdict(physics), duration))
+    # spawn: forking a process that has started JAX threads can deadlock
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(_cpu_episode, jobs[:workers]))  # warm the workers (imports)
+        t0 = time.perf_counter()
+        per = list(pool.map(_cpu_episode, jobs, chunksize=1))
+        wall = time.perf_counter() - t0
+    return {"episodes": episodes, "workers": workers, "wall_s": wall, "sim_s_per_s": episodes * duration / wall,
+            "mean_episode_s_one_core": float(np.mean(per))}
+
+
+def engine_run(bodies, params, task, physics, duration, buckets, verbose=True):
+    from mjxevo.sim.engine import DEFAULT_BUCKETS, Engine
+
+    eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS,
+                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose)
+    t0 = time.perf_counter()
+    eng.evaluate(bodies, params, task, duration=duration)
+    first = time.perf_counter() - t0
+    s1 = dataclasses.asdict(eng.stats)
+    # second call: warm programs, pure run time
+    eng.stats = type(eng.stats)()
+    t0 = time.perf_counter()
+    res = eng.evaluate(bodies, params, task, duration=duration)
+    wall = time.perf_counter() - t0
+    s2 = dataclasses.asdict(eng.stats)
+    groups = {}
+    for b in bodies:
+        ti = eng.placement(b).template
+        groups[ti] = groups.get(ti, 0) + 1
+    return {
+        "first_call": {"wall_s": first, **s1},
+        "second_call": {"wall_s": wall, **s2},
+        "sim_s_per_s": s2["sim_seconds"] / wall,
+        "steps_per_s": s2["physics_steps"] / wall,
+        "episodes_per_s": s2["episodes"] / wall,
+        "padded_fraction": s2["padded_episodes"] / s2["episodes"],
+        "templates_used": len(groups),
+        "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
+        "nonfinite": s2["nonfinite"],
+        "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])),
+    }
+
+
+def padding_study(bodies, task, physics, duration, n_bodies, batch):
+    """Steps/s of a body in its template vs in an exact template (its own tree, its own geom counts)."""
+    from mjxevo.sim import hinge_trees as ht
+    from mjxevo.sim.engine import Engine
+    from mjxevo.sim.templates import Template, TemplateLibrary
+
+    sem = semantics("reference")
+    lib = TemplateLibrary.build()
+    by_template: dict[int, list] = {}
+    for b in bodies:
+        by_template.setdefault(lib.index(ht.hinge_tree(b)[0]), []).append(b)
+    chosen = [v[0] for _, v in sorted(by_template.items(), key=lambda kv: -len(kv[1]))[:n_bodies]]
+    rows = []
+    for body in chosen:
+        tree, order = ht.hinge_tree(body)
+        import mujoco
+
+        from mjxevo.model import mjcf
+
+        em = mujoco.MjModel.from_xml_string(mjcf(body, sem, physics))
+        slots = tuple(int(em.body_geomnum[1 if rb == -1 else 2 + rb]) for rb in order)
+        exact_lib = TemplateLibrary((Template(tree, slots),), lib.max_hinges, lib.slack)
+        p = np.random.default_rng(0).normal(size=(batch, cpg_network(body).num_params))
+        row = {"hinges": body.num_hinges, "exact_geoms": int(sum(slots))}
+        for name, library in (("padded", lib), ("exact", exact_lib)):
+            eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), cache_dir=os.environ.get("MJXEVO_CACHE_DIR"))
+            eng.evaluate([body], [p], task, duration=duration)
+            eng.stats = type(eng.stats)()
+            t0 = time.perf_counter()
+            eng.evaluate([body], [p], task, duration=duration)
+            wall = time.perf_counter() - t0
+            row[f"{name}_steps_per_s"] = eng.stats.physics_steps / wall
+            if name == "padded":
+                tpl = lib.templates[eng.placement(body).template]
+                row["template_hinges"], row["template_geoms"] = tpl.num_hinges, tpl.num_geoms
+        row["overhead"] = row["exact_steps_per_s"] / row["padded_steps_per_s"] - 1
+        rows.append(row)
+        print(f"padding: {row}", flush=True)
+    return rows
+
+
+def card() -> str:
+    try:
+        return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True, timeout=20).stdout.strip() or "cpu"
+    except (OSError, subprocess.SubprocessError):
+        return "cpu"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--physics", choices=sorted(PHYSICS_PRESETS), default="fast")
+    p.add_argument("--task", choices=["rotation", "navigation"], default="rotation")
+    p.add_argument("--runs", type=int, default=1)
+    p.add_argument("--bodies", type=int, default=25)
+    p.add_argument("--candidates", type=int, default=30)
+    p.add_argument("--duration", type=float, default=None, help="episode seconds (default: the task's reference duration)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--buckets", type=int, nargs="*", default=None)
+    p.add_argument("--cpu-episodes", type=int, default=0, help="CPU MuJoCo baseline episodes (0: skip)")
+    p.add_argument("--cpu-workers", type=int, default=os.cpu_count())
+    p.add_argument("--padding", type=int, default=0, help="padding study on this many bodies (0: skip)")
+    p.add_argument("--padding-batch", type=int, default=2048)
+    p.add_argument("--no-engine", action="store_true")
+    p.add_argument("--out", type=Path, required=True)
+    a = p.parse_args()
+    import jax
+    import mujoco
+
+    physics = PHYSICS_PRESETS[a.physics]
+    duration = a.duration or semantics("reference").duration(a.task)
+    t0 = time.perf_counter()
+    bodies, texts, params = workload(a.runs * a.bodies, a.candidates, a.seed)
+    result = {
+        "command": " ".join(sys.argv),
+        "card": card(),
+        "jax": jax.__version__,
+        "jax_backend": jax.default_backend(),
+        "mujoco": mujoco.__version__,
+        "host_cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "physics_preset": a.physics,
+        "physics": dataclasses.asdict(physics),
+        "task": a.task,
+        "duration": duration,
+        "runs": a.runs,
+        "bodies": len(bodies),
+        "candidates": a.candidates,
+        "episodes": len(bodies) * a.candidates,
+        "workload_build_s": time.perf_counter() - t0,
+    }
+    print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
+    if not a.no_engine:
+        result["engine"] = engine_run(bodies, params, a.task, physics, duration, a.buckets)
+        print("engine:", json.dumps(result["engine"]), flush=True)
+    if a.cpu_episodes:
+        result["cpu"] = cpu_baseline(texts, params, a.task, physics, duration, a.cpu_episodes, a.cpu_workers)
+        print("cpu:", json.dumps(result["cpu"]), flush=True)
+    if a.padding:
+        result["padding"] = padding_study(bodies, a.task, physics, duration, a.padding, a.padding_batch)
+    if "engine" in result and "cpu" in result:
+        result["speedup_vs_cpu"] = result["engine"]["sim_s_per_s"] / result["cpu"]["sim_s_per_s"]
+    tmp = Path(str(a.out) + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(a.out)
+    print("\n| measure | value |\n|---|---|")
+    if "engine" in result:
+        e = result["engine"]
+        print(f"| engine sim-s/s | {e['sim_s_per_s']:.0f} |\n| engine steps/s | {e['steps_per_s']:.3g} |\n| engine episodes/s | {e['episodes_per_s']:.1f} |")
+        print(f"| compile (first call) s | {e['first_call']['compile_s']:.1f} ({e['first_call']['programs']} programs) |\n| templates used | {e['templates_used']} |")
+    if "cpu" in result:
+        print(f"| CPU MuJoCo sim-s/s ({result['cpu']['workers']} procs) | {result['cpu']['sim_s_per_s']:.0f} |")
+    if "speedup_vs_cpu" in result:
+        print(f"| engine / CPU | {result['speedup_vs_cpu']:.2f}x |")
+    for r in result.get("padding", []):
+        print(f"| padding {r['hinges']}h -> {r['template_hinges']}h, {r['exact_geoms']} -> {r['template_geoms']} geoms | {100 * r['overhead']:.0f}% |")
+
+
+if __name__ == "__main__":
+    main()
