@@ -1,0 +1,144 @@
+"""The batched MJX engine on CPU (issue 3, item 5): padding is inert, MJX agrees with C MuJoCo, and a
+robot's result does not depend on what else is in its batch.
+
+Tolerances: padded vs exact MJX are the same physics in float32, so trajectories agree to ~1e-5 over
+2 s; MJX vs C MuJoCo (float32 vs float64, different solver internals) agree to 1 mm in position and
+0.02 rad in hinge angle over 0.5 s of contact-rich motion.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from conftest import golden_body
+from mjxevo.body import ModuleType as T
+from mjxevo.body import build_body
+from mjxevo.brain import cpg_network
+from mjxevo.config import Physics, semantics
+from mjxevo.model import mjcf
+from mjxevo.sim import hinge_trees as ht
+from mjxevo.sim.cpu import run_episode
+from mjxevo.sim.engine import Engine
+from mjxevo.sim.templates import TemplateLibrary, place, template_mjcf
+
+PHYS = Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False)
+# Engine tests compare with the CPU runner, so they use settings where MJX and C agree closely.
+ACCURATE = Physics(integrator="implicitfast", timestep=0.002, iterations=20, ls_iterations=10, self_collision=False)
+SEM = semantics("reference")
+
+
+def _chain_body():
+    # core -> front hinge -> brick -> hinge (rolled); plus a left brick on the core
+    return build_body([(T.CORE, -1, -1, 0), (T.HINGE, 0, 0, 0), (T.BRICK, 1, 0, 0), (T.HINGE, 2, 0, 1), (T.BRICK, 0, 3, 0)])
+
+
+@pytest.fixture(scope="module")
+def library():
+    return TemplateLibrary.build()
+
+
+def _scan(model, qpos0, actuators, steps, nu, dt=PHYS.timestep):
+    """MJX trajectory of qpos under sinusoidal position targets on the given actuators."""
+    amps = jnp.array([0.9, -0.7, 0.5])[: len(actuators)]
+
+    def step(d, i):
+        ctrl = jnp.zeros(nu).at[jnp.asarray(actuators)].set(amps * jnp.sin(2 * jnp.pi * 0.8 * i * dt))
+        d = mjx.step(model, d.replace(ctrl=ctrl))
+        return d, d.qpos
+
+    d0 = mjx.make_data(model).replace(qpos=jnp.asarray(qpos0, jnp.float32))
+    return jax.jit(lambda d: jax.lax.scan(step, d, jnp.arange(steps))[1])(d0)
+
+
+@pytest.mark.parametrize("make_body", [golden_body, _chain_body])
+def test_padded_robot_moves_like_its_exact_model(library, make_body):
+    body = make_body()
+    tree, _ = ht.hinge_tree(body)
+    ti = library.index(tree)
+    tm = mujoco.MjModel.from_xml_string(template_mjcf(library.templates[ti], SEM, PHYS))
+    models = {ti: tm}
+    pl = place(body, library, models, SEM, PHYS)
+    assert library.templates[ti].num_geoms > 1 + body.num_bricks + 3 * body.num_hinges  # really padded
+    em = mujoco.MjModel.from_xml_string(mjcf(body, SEM, PHYS))
+    steps = int(round(2.0 / PHYS.timestep))
+    exact = _scan(mjx.put_model(em), em.qpos0, [2 * k for k in range(body.num_hinges)], steps, em.nu)
+    padded_model = mjx.put_model(tm).tree_replace({k: jnp.asarray(v) for k, v in pl.fields.items()})
+    padded = _scan(padded_model, pl.fields["qpos0"], pl.dof_actuator[: body.num_hinges].tolist(), steps, tm.nu)
+    hinge_cols = 7 + (pl.dof_joint[: body.num_hinges] - 1)
+    np.testing.assert_allclose(padded[:, :7], exact[:, :7], atol=2e-5)
+    np.testing.assert_allclose(padded[:, hinge_cols], exact[:, 7:], atol=2e-5)
+    assert float(jnp.max(jnp.abs(exact[-1, :2] - exact[0, :2]))) > 1e-3  # the robot did move
+    unused = np.setdiff1d(np.arange(7, tm.nq), hinge_cols)
+    assert np.all(np.abs(np.asarray(padded[:, unused])) < 1e-6)  # inert hinges stay put
+
+
+def test_mjx_agrees_with_c_mujoco(golden):
+    phys = ACCURATE
+    for body in (golden, _chain_body()):
+        m = mujoco.MjModel.from_xml_string(mjcf(body, SEM, phys))
+        steps = int(round(0.5 / phys.timestep))
+        acts = [2 * k for k in range(body.num_hinges)]
+        traj = np.asarray(_scan(mjx.put_model(m), m.qpos0, acts, steps, m.nu, phys.timestep))
+        d = mujoco.MjData(m)
+        amps = np.array([0.9, -0.7, 0.5])[: len(acts)]
+        ref = []
+        for i in range(steps):
+            d.ctrl[:] = 0
+            d.ctrl[acts] = amps * np.sin(2 * np.pi * 0.8 * i * phys.timestep)
+            mujoco.mj_step(m, d)
+            ref.append(d.qpos.copy())
+        ref = np.array(ref)
+        np.testing.assert_allclose(traj[:, :3], ref[:, :3], atol=1e-3)
+        np.testing.assert_allclose(traj[:, 7:], ref[:, 7:], atol=2e-2)
+
+
+@pytest.fixture(scope="module")
+def engine(library):
+    return Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=False)
+
+
+def test_batch_composition_does_not_change_results(engine, golden):
+    other = build_body([(T.CORE, -1, -1, 0), (T.HINGE, 0, 0, 0), (T.HINGE, 0, 2, 0), (T.HINGE, 0, 1, 1)])
+    assert engine.placement(other).template == engine.placement(golden).template  # same program, other robot
+    rng = np.random.default_rng(0)
+    pg = rng.normal(size=(3, cpg_network(golden).num_params))
+    po = rng.normal(size=(4, cpg_network(other).num_params))
+    alone = engine.evaluate([golden], [pg], "rotation", duration=1.0)
+    mixed = engine.evaluate([other, golden], [po, pg], "rotation", duration=1.0)
+    np.testing.assert_array_equal(alone.fitness[0], mixed.fitness[1])
+    np.testing.assert_array_equal(alone.samples[0], mixed.samples[1])
+    assert alone.samples[0].shape == (3, 6, 7)
+    assert not np.array_equal(mixed.fitness[0][:3], mixed.fitness[1])
+
+
+def test_engine_matches_cpu_runner_schedule_and_fitness(engine, golden):
+    p = np.random.default_rng(1).normal(size=(2, cpg_network(golden).num_params))
+    for task in ("rotation", "navigation"):
+        res = engine.evaluate([golden], [p], task, duration=1.0)
+        for j in range(2):
+            ep = run_episode(golden, p[j], task, SEM, ACCURATE, duration=1.0)
+            assert res.samples[0][j].shape[0] == len(ep.times)
+            np.testing.assert_allclose(res.samples[0][j][:, :3], ep.positions, atol=5e-3)
+            assert abs(res.fitness[0][j] - ep.fitness) < 0.02
+
+
+def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden):
+    p = np.random.default_rng(2).normal(size=(3, cpg_network(golden).num_params))
+    clean = engine.evaluate([golden], [p], "rotation", duration=1.0)
+    bad = p.copy()
+    bad[1, 0] = np.nan
+    before = engine.stats.nonfinite
+    res = engine.evaluate([golden], [bad], "rotation", duration=1.0)
+    assert res.fitness[0][1] == -np.inf
+    assert engine.stats.nonfinite == before + 1
+    np.testing.assert_array_equal(res.fitness[0][[0, 2]], clean.fitness[0][[0, 2]])
+
+
+def test_engine_rejects_bad_input(engine, golden):
+    with pytest.raises(ValueError, match="parameters must have shape"):
+        engine.evaluate([golden], [np.zeros((2, 3))], "rotation", duration=1.0)
+    with pytest.raises(Exception, match="unknown task"):
+        engine.evaluate([golden], [np.zeros((2, 4))], "swim", duration=1.0)

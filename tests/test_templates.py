@@ -1,0 +1,91 @@
+"""Hinge trees and the template library (issue 3, item 1)."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from mjxevo.body import ModuleType as T
+from mjxevo.body import build_body, develop
+from mjxevo.body import genotype as G
+from mjxevo.sim import hinge_trees as ht
+from mjxevo.sim.templates import TemplateLibrary, max_boxes
+
+
+@pytest.fixture(scope="module")
+def library():
+    return TemplateLibrary.build()
+
+
+def test_enumeration_counts():
+    trees = ht.enumerate_hinge_trees()
+    assert len(trees) == 327  # SPEC §10 (grid occupancy ignored), 0-hinge body included
+    assert max(ht.num_hinges(t) for t in trees) == 9
+    # rooted unordered trees with n nodes: 1, 1, 2, 4, 9, 20, 48, 115, 286, 719 (OEIS A000081)
+    assert [len(ht._all_trees(n)) for n in range(1, 11)] == [1, 1, 2, 4, 9, 20, 48, 115, 286, 719]
+
+
+def test_supertree_and_embedding():
+    a = ((), ((),))  # root with a leaf and a chain of 2
+    b = (((), ()),)  # root with one child that has two leaves
+    s = ht.supertree(a, b)
+    assert ht.embeds(a, s) and ht.embeds(b, s)
+    assert ht.size(s) == 5  # chain child merged with the branching child
+    assert not ht.embeds(b, a)
+    emb = ht.embedding(a, s)
+    parents_a, parents_s = ht.preorder_parents(a), ht.preorder_parents(s)
+    assert emb[0] == 0 and len(set(emb)) == len(emb)
+    for u, p in enumerate(parents_a):
+        if p >= 0:
+            assert parents_s[emb[u]] == emb[p]
+
+
+def test_every_hinge_tree_fits_a_template(library):
+    trees = ht.enumerate_hinge_trees()
+    for t in trees:
+        i = library.index(t)
+        tpl = library.templates[i]
+        assert ht.embeds(t, tpl.tree)
+        assert tpl.num_hinges <= library.max_hinges
+        # the geom slots hold the most boxes any robot with this hinge tree can put on each body
+        for u, v in enumerate(ht.embedding(t, tpl.tree)):
+            assert tpl.geom_slots[v] >= max_boxes(t)[u]
+    # padding bound of the tiered cover: a tree of h hinges sits in a template of at most h + max(1, ceil(slack h))
+    for t in trees:
+        h = ht.num_hinges(t)
+        assert library.templates[library.index(t)].num_hinges <= max(h, min(library.max_hinges, h + max(1, int(np.ceil(library.slack * h)))))
+
+
+def test_library_is_deterministic_and_bounded(library):
+    again = TemplateLibrary.build()
+    assert again == library
+    # Programs a run can need: one per (template, bucket, task, duration); both bounded here.
+    from mjxevo.sim.engine import DEFAULT_BUCKETS
+
+    assert len(library.templates) <= 64
+    assert len(library.templates) * len(DEFAULT_BUCKETS) <= 64 * 5
+
+
+def test_hinge_tree_of_bodies_matches_rigid_bodies():
+    from mjxevo.model import rigid_bodies
+
+    rng = np.random.default_rng(4)
+    db = G.innovation_database()
+    for _ in range(60):
+        g = G.random_initial_genome(rng, db)
+        for _ in range(int(rng.integers(0, 10))):
+            g = G.mutate(g, db, G.draw_multineat_seed(rng))
+        body = develop(g)
+        tree, order = ht.hinge_tree(body)
+        rbs = rigid_bodies(body)
+        assert ht.num_hinges(tree) == body.num_hinges == len(rbs) - 1
+        parents = ht.preorder_parents(tree)
+        for u, p in enumerate(parents):
+            if p >= 0:  # the rigid body at node u hangs from the one at node p
+                assert rbs[order[u] + 1].parent == (0 if order[p] == -1 else order[p] + 1)
+
+
+def test_golden_body_tree(golden):
+    tree, order = ht.hinge_tree(golden)
+    assert tree == ((), (), ())  # three hinges, all on the root body (one via the back brick)
+    assert order[0] == -1 and sorted(order[1:]) == [0, 1, 2]
