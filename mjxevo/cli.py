@@ -114,6 +114,49 @@ def _atomic_write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from mjxevo.config import load_experiment
+    from mjxevo.evolve.run import Sweep
+
+    config = load_experiment(args.config)
+    out = args.out if args.out is not None else Path("runs") / f"{config.name}-seed{args.seed}"
+    return _sweep([(config, args.seed)], out, args)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from mjxevo.config import load_experiment
+    from mjxevo.evolve.run import parse_seeds
+
+    configs = [load_experiment(c) for c in args.configs]
+    seeds = parse_seeds(args.seeds)
+    out = args.out if args.out is not None else Path("runs") / "sweep"
+    return _sweep([(c, s) for c in configs for s in seeds], out, args)
+
+
+def _sweep(runs, out: Path, args: argparse.Namespace) -> int:
+    from mjxevo.evolve.run import RunExistsError, Sweep
+
+    try:
+        sweep = Sweep(runs, out, resume=args.resume, progress=not args.quiet, verbose=args.verbose)
+    except RunExistsError as e:
+        raise ConfigError(str(e)) from None
+    try:
+        sweep.run()
+    finally:
+        sweep.close()
+    for run in sweep.runs:
+        best = max(run.population, key=lambda i: i.final_fitness if np.isfinite(i.final_fitness) else -np.inf)
+        print(json.dumps({"run": run.name, "generations": run.generation + 1, "best_final_fitness": best.final_fitness, "best_individual": best.id}))
+    print(f"results: {out / 'results.sqlite'}", file=sys.stderr)
+    return 0
+
+
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", action="store_true", help="report compilations")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mjxevo", description="Evolution + learning of modular robots on MuJoCo / MJX.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -137,6 +180,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectory", type=Path, help="write the 5 Hz trajectory (.npz: times, positions, quaternions, fitness)")
     p.add_argument("--mjcf", type=Path, help="write the robot's MJCF to this file")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("run", help="one evolution + learning run", description="Run one experiment (a config of configs/) with one seed; results go to OUT/results.sqlite, checkpoints to OUT/checkpoints/.")
+    p.add_argument("config", type=Path, help="experiment YAML, e.g. configs/smoke.yaml or configs/paper/reference/rotation-sexual-lamarckian.yaml")
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default runs/<name>-seed<N>)")
+    _add_run_args(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sweep", help="many runs in one process, sharing the engine's batches", description="Run every config with every seed in one process; all newborns of all runs learn in the same engine calls.")
+    p.add_argument("configs", type=Path, nargs="+", help="experiment YAML files")
+    p.add_argument("--seeds", default="0", help="seeds, e.g. 0-9 or 0,2,4 (default 0)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default runs/sweep)")
+    _add_run_args(p)
+    p.set_defaults(func=cmd_sweep)
     return parser
 
 

@@ -267,3 +267,137 @@ def load_episode_config(path: str | Path) -> EpisodeConfig:
         if duration <= 0:
             raise ConfigError(f"{where}: duration must be > 0, got {duration}")
     return EpisodeConfig(sem, physics, task, duration)
+
+
+# --- experiments (evolution + learning) ------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class EvolutionConfig:
+    """SPEC §4.1: 50 + 25 robots, 30 generations counting generation 0."""
+
+    population_size: int = 50
+    offspring_size: int = 25
+    generations: int = 30
+
+    def __post_init__(self) -> None:
+        if self.population_size < 2:
+            raise ConfigError(f"evolution.population_size must be >= 2, got {self.population_size}")
+        if not 1 <= self.offspring_size <= self.population_size:
+            raise ConfigError(f"evolution.offspring_size must be in 1..population_size ({self.population_size}), got {self.offspring_size}")
+        if self.generations < 1:
+            raise ConfigError(f"evolution.generations must be >= 1, got {self.generations}")
+
+
+@dataclasses.dataclass(frozen=True)
+class LearningConfig:
+    """RevDE (SPEC §5): 10 + 9 x 30 = 280 assessments per robot."""
+
+    population_size: int = 10
+    generations: int = 10
+    scaling: float = 0.5
+    cross_prob: float = 0.9
+    init_sigma: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.population_size < 2:
+            raise ConfigError(f"learning.population_size must be >= 2, got {self.population_size}")
+        if self.generations < 1:
+            raise ConfigError(f"learning.generations must be >= 1, got {self.generations}")
+        if not 0.0 <= self.cross_prob <= 1.0:
+            raise ConfigError(f"learning.cross_prob must be in [0, 1], got {self.cross_prob}")
+        if self.init_sigma < 0:
+            raise ConfigError(f"learning.init_sigma must be >= 0, got {self.init_sigma}")
+
+    @property
+    def assessments(self) -> int:
+        return self.population_size + (self.generations - 1) * 3 * self.population_size
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+    """One paper condition: task x brain reproduction x inheritance, under a semantics profile."""
+
+    name: str
+    task: Literal["navigation", "rotation"]
+    brain_reproduction: Literal["asexual", "sexual"]
+    inheritance: Literal["darwinian", "lamarckian"]
+    semantics: Semantics
+    physics: Physics
+    physics_preset: str | None = None
+    evolution: EvolutionConfig = EvolutionConfig()
+    learning: LearningConfig = LearningConfig()
+    duration: float | None = None  # episode seconds; None = the profile's for the task
+    engine: Literal["mjx", "cpu"] = "mjx"
+    shared_seed: int = 42  # seed of the shared initial population (SPEC §4.2, row 18)
+
+    @property
+    def episode_duration(self) -> float:
+        return self.duration if self.duration is not None else self.semantics.duration(self.task)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_EXPERIMENT_FIELDS = {
+    "name": (str, True),
+    "profile": (str, True),
+    "task": (str, True),
+    "brain_reproduction": (str, True),
+    "inheritance": (str, True),
+    "physics": (object, True),
+    "semantics": (dict, False),
+    "evolution": (dict, False),
+    "learning": (dict, False),
+    "duration": (float, False),
+    "engine": (str, False),
+    "shared_seed": (int, False),
+}
+
+
+def experiment_from_mapping(data: Mapping[str, Any], where: str) -> ExperimentConfig:
+    """Validate an experiment mapping (as read from YAML); every error names `where` and the field."""
+    unknown = sorted(set(data) - set(_EXPERIMENT_FIELDS))
+    if unknown:
+        raise ConfigError(f"{where}: unknown field(s) {', '.join(unknown)}; known: {', '.join(_EXPERIMENT_FIELDS)}")
+    for name, (_, required) in _EXPERIMENT_FIELDS.items():
+        if required and name not in data:
+            raise ConfigError(f"{where}: missing required field {name!r}")
+    try:
+        overrides = data.get("semantics") or {}
+        if not isinstance(overrides, Mapping):
+            raise ConfigError("semantics: expected a mapping of overrides")
+        if "profile" in overrides:
+            raise ConfigError("semantics.profile: set the profile at the top level")
+        sem = semantics(_coerce(str, data["profile"], "profile"), **overrides)
+        physics_spec = data["physics"]
+        preset = None
+        if isinstance(physics_spec, str):
+            if physics_spec not in PHYSICS_PRESETS:
+                raise ConfigError(f"physics: unknown preset {physics_spec!r}; expected a mapping or one of {', '.join(sorted(PHYSICS_PRESETS))}")
+            preset, physics = physics_spec, PHYSICS_PRESETS[physics_spec]
+        else:
+            physics = from_mapping(Physics, physics_spec, "physics", required=("integrator", "timestep"))
+        duration = data.get("duration")
+        if duration is not None:
+            duration = _coerce(float, duration, "duration")
+            if duration <= 0:
+                raise ConfigError(f"duration must be > 0, got {duration}")
+        return ExperimentConfig(
+            name=_coerce(str, data["name"], "name"),
+            task=_coerce(typing.get_type_hints(ExperimentConfig)["task"], data["task"], "task"),
+            brain_reproduction=_coerce(typing.get_type_hints(ExperimentConfig)["brain_reproduction"], data["brain_reproduction"], "brain_reproduction"),
+            inheritance=_coerce(typing.get_type_hints(ExperimentConfig)["inheritance"], data["inheritance"], "inheritance"),
+            semantics=sem,
+            physics=physics,
+            physics_preset=preset,
+            evolution=from_mapping(EvolutionConfig, data.get("evolution") or {}, "evolution"),
+            learning=from_mapping(LearningConfig, data.get("learning") or {}, "learning"),
+            duration=duration,
+            engine=_coerce(typing.get_type_hints(ExperimentConfig)["engine"], data.get("engine", "mjx"), "engine"),
+            shared_seed=_coerce(int, data.get("shared_seed", 42), "shared_seed"),
+        )
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    return experiment_from_mapping(load_yaml(path), str(path))

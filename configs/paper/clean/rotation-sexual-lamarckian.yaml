@@ -1,0 +1,16 @@
+# Paper condition: rotation, sexual brain reproduction, lamarckian inheritance; semantics profile clean.
+# 30 generations of 50 + 25 robots, RevDE 10 x 10 (280 episodes per newborn), SPEC §4-§6.
+name: rotation-sexual-lamarckian-clean
+profile: clean
+task: rotation
+brain_reproduction: sexual
+inheritance: lamarckian
+physics: fast
+engine: mjx
+evolution:
+  population_size: 50
+  offspring_size: 25
+  generations: 30
+learning:
+  population_size: 10
+  generations: 10

@@ -1,0 +1,1 @@
+"""Evolution + learning: populations, reproduction, learning through the engine, runs and sweeps."""

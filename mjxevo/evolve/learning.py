@@ -1,0 +1,91 @@
+"""Learning of newborn robots (SPEC §5): RevDE over their CPG parameters, all robots of a batch at
+once, every RevDE round one engine call for all of their candidates."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Protocol
+
+import jax
+import numpy as np
+
+from mjxevo.brain import brain_layout, extract_params, write_back
+from mjxevo.config import LearningConfig
+from mjxevo.evolve.population import Individual
+from mjxevo.learn.revde import RevDE, optimize_many
+
+
+class Evaluator(Protocol):
+    def evaluate(self, bodies, params, task, duration=None): ...
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnJob:
+    individual: Individual
+    key: jax.Array  # typed PRNG key of this individual's RevDE
+
+
+def learn(jobs: Sequence[LearnJob], learning: LearningConfig, engine: Evaluator, task: str, duration: float) -> int:
+    """Learn every job's robot in place; returns the number of episodes simulated.
+
+    Robots without hinges are not simulated: starting = final = 0 (SPEC §4.2). The learned genotype
+    (`saved_brain`) is the inherited one with the best parameters written back (SPEC §6).
+    """
+    learners = []
+    for job in jobs:
+        ind = job.individual
+        if ind.body.num_hinges == 0:
+            ind.starting_fitness = ind.final_fitness = 0.0
+            ind.saved_brain = ind.brain.copy()
+            ind.learning_curve = np.zeros(0)
+            ind.best_samples = None
+        else:
+            learners.append(job)
+    if not learners:
+        return 0
+    layouts = [brain_layout(j.individual.body) for j in learners]
+    sizes = [lay.num_params for lay in layouts]
+    D = max(sizes)
+    inherited = np.zeros((len(learners), D))
+    mask = np.zeros((len(learners), D), dtype=bool)
+    for b, (job, lay) in enumerate(zip(learners, layouts)):
+        inherited[b, : sizes[b]] = extract_params(lay, job.individual.brain)
+        mask[b, : sizes[b]] = True
+    strategy = RevDE(
+        num_params=D,
+        popsize=learning.population_size,
+        num_generations=learning.generations,
+        F=learning.scaling,
+        cross_prob=learning.cross_prob,
+        init_sigma=learning.init_sigma,
+    )
+    bodies = [j.individual.body for j in learners]
+    best_fitness = np.full(len(learners), -np.inf)
+    best_samples: list[np.ndarray | None] = [None] * len(learners)
+    episodes = 0
+
+    def evaluate(candidates: jax.Array) -> np.ndarray:
+        nonlocal episodes
+        cands = np.asarray(candidates, dtype=np.float64)
+        res = engine.evaluate(bodies, [cands[b, :, : sizes[b]] for b in range(len(bodies))], task, duration=duration)
+        out = np.stack([np.where(np.isfinite(f), f, -np.inf) for f in res.fitness])
+        for b in range(len(bodies)):
+            learners[b].individual.nonfinite += int(np.sum(~np.isfinite(out[b])))
+            k = int(np.argmax(out[b]))
+            if out[b, k] > best_fitness[b] or best_samples[b] is None:
+                best_fitness[b], best_samples[b] = out[b, k], res.samples[b][k]
+        episodes += out.size
+        return out
+
+    keys = jax.numpy.stack([j.key for j in learners])
+    result, _ = optimize_many(keys, inherited, mask, evaluate, strategy)
+    best = np.asarray(result.best_params, dtype=np.float64)
+    for b, (job, lay) in enumerate(zip(learners, layouts)):
+        ind = job.individual
+        ind.starting_fitness = float(result.starting_fitness[b])
+        ind.final_fitness = float(result.final_fitness[b])
+        ind.learning_curve = np.asarray(result.learning_curve[b], dtype=np.float64)
+        ind.saved_brain = write_back(lay, ind.brain, best[b, : sizes[b]])
+        ind.best_samples = best_samples[b]
+    return episodes

@@ -1,0 +1,89 @@
+"""The engine API on CPU MuJoCo (C): same `evaluate` as the MJX `Engine`, one episode per process task.
+
+For tests, small runs and the smoke config: no compilation, exact reference physics available.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from mjxevo.body.tree import Body
+from mjxevo.brain.cpg import cpg_network
+from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, semantics as make_semantics
+from mjxevo.model import mjcf
+from mjxevo.sim.engine import EngineResult, EngineStats
+from mjxevo.sim.timing import episode_schedule
+
+
+def _episodes(job: tuple) -> list[tuple[float, np.ndarray]]:
+    from mjxevo.sim.cpu import run_episode
+
+    body, rows, task, semantics, physics, duration, xml = job
+    out = []
+    for p in rows:
+        ep = run_episode(body, p, task, semantics, physics, duration, model_xml=xml)
+        f = ep.fitness if np.isfinite(ep.fitness) else -np.inf
+        out.append((f, np.concatenate([ep.positions, ep.quaternions], axis=1)))
+    return out
+
+
+class CpuEngine:
+    """`workers` processes (default: all cores; 1 = in this process)."""
+
+    def __init__(self, physics: Physics = REFERENCE_PHYSICS, semantics: Semantics | None = None, workers: int | None = None):
+        self.physics = physics
+        self.semantics = semantics if semantics is not None else make_semantics("reference")
+        self.workers = workers or os.cpu_count() or 1
+        self.stats = EngineStats()
+        self._pool: ProcessPoolExecutor | None = None
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def evaluate(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float | None = None) -> EngineResult:
+        check_task(task)
+        if len(bodies) != len(params):
+            raise ValueError(f"got {len(bodies)} bodies but {len(params)} parameter batches")
+        duration = float(duration if duration is not None else self.semantics.duration(task))
+        jobs = []
+        for i, (body, p) in enumerate(zip(bodies, params)):
+            p = np.asarray(p, dtype=np.float64)
+            n = cpg_network(body).num_params
+            if p.ndim != 2 or p.shape[1] != n:
+                raise ValueError(f"body {i}: parameters must have shape (n, {n}), got {p.shape}")
+            jobs.append((body, p, task, self.semantics, self.physics, duration, mjcf(body, self.semantics, self.physics)))
+        t0 = time.perf_counter()
+        if self.workers == 1:
+            results = [_episodes(j) for j in jobs]
+        else:
+            if self._pool is None:  # spawn: forking a process with JAX threads can deadlock
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+            results = list(self._pool.map(_episodes, jobs))
+        self.stats.run_s += time.perf_counter() - t0
+        steps = episode_schedule(duration, self.physics.timestep).num_steps
+        fitness = [np.array([f for f, _ in r]) for r in results]
+        samples = [np.stack([s for _, s in r]) if r else np.zeros((0, 0, 7)) for r in results]
+        n = sum(len(f) for f in fitness)
+        self.stats.episodes += n
+        self.stats.padded_episodes += n
+        self.stats.physics_steps += n * steps
+        self.stats.sim_seconds += n * duration
+        self.stats.nonfinite += int(sum(np.sum(~np.isfinite(f)) for f in fitness))
+        return EngineResult(fitness, samples)
+
+    def __enter__(self) -> CpuEngine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["CpuEngine", "EngineResult", "EngineStats"]

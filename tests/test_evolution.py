@@ -1,0 +1,252 @@
+"""The evolution loop (SPEC §4, §6): operators, inheritance, survivor selection, reproducibility and
+resume. Most tests use a fake engine (fitness = a known function of the CPG parameters) so that the
+loop's logic is tested without physics; the resume test runs the real smoke config on CPU MuJoCo."""
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjxevo.body import genotype as G
+from mjxevo.brain import brain_layout, extract_params
+from mjxevo.config import experiment_from_mapping, load_experiment
+from mjxevo.evolve import population as P
+from mjxevo.evolve.run import Sweep, _engine_key, parse_seeds
+from mjxevo.sim.engine import EngineResult
+
+ROOT = Path(__file__).parent.parent
+
+
+class FakeEngine:
+    """fitness = -sum((p - 1)^2) / len(p); samples are zeros. Counts calls."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def evaluate(self, bodies, params, task, duration=None):
+        self.calls += 1
+        fit = [-np.mean((np.asarray(p) - 1.0) ** 2, axis=1) for p in params]
+        return EngineResult(fit, [np.zeros((len(p), 6, 7)) for p in params])
+
+
+def _config(**over):
+    base = dict(name="t", profile="reference", task="rotation", brain_reproduction="sexual", inheritance="lamarckian",
+                physics="implicit5ms_floor", engine="cpu", duration=1.0,
+                evolution={"population_size": 6, "offspring_size": 3, "generations": 3},
+                learning={"population_size": 4, "generations": 3})
+    base.update(over)
+    return experiment_from_mapping(base, "test")
+
+
+def _sweep(tmp_path, configs_seeds, name="out", **kw):
+    engines = {}
+    for c, _ in configs_seeds:
+        engines.setdefault(_engine_key(c), FakeEngine())
+    return Sweep(configs_seeds, tmp_path / name, progress=False, engines=engines, **kw)
+
+
+def _ind(i, final, start=0.0):
+    return P.Individual(i, 0, (), None, None, np.full(6762, float(i)), final_fitness=final, starting_fitness=start)
+
+
+def test_tournament_and_parent_selection():
+    pop = [_ind(i, f) for i, f in enumerate([0.1, 0.5, 0.5, np.nan, -1.0])]
+    rng = np.random.default_rng(0)
+    pairs = P.select_parents(pop, 200, rng)
+    assert all(a != b for a, b in pairs)
+    winners = [a for a, _ in pairs]
+    assert winners.count(3) < winners.count(1)  # NaN ranks last
+    # ties: the first drawn wins
+    tie = [_ind(0, 1.0), _ind(1, 1.0)]
+
+    class Draw:
+        def integers(self, lo, hi, size):
+            return np.array([1, 0])
+
+    assert P.tournament(tie, Draw()) == 1
+
+
+def test_survivor_selection_reference_and_clean():
+    parents = [_ind(i, f) for i, f in enumerate([0.3, 0.9, 0.3, 0.1, np.nan, 0.7])]
+    children = [_ind(10 + i, f) for i, f in enumerate([0.0, 5.0, -1.0])]
+    ref = _config()
+    got = [i.id for i in P.select_survivors(ref, parents, children)]
+    # best 3 of the parents (ties: later index first) then all children, even the bad ones
+    assert got == [1, 5, 2, 10, 11, 12]
+    clean = _config(profile="clean")
+    got = [i.id for i in P.select_survivors(clean, parents, children)]
+    assert got == [11, 1, 5, 0, 2, 3]  # (mu + lambda), stable among ties, NaN and -1 dropped
+
+
+def test_asexual_best_parent_by_profile():
+    rng = np.random.default_rng(1)
+    db = G.innovation_database()
+    from mjxevo.body import develop
+
+    g = G.initial_genome(db, 3)
+    p1 = P.Individual(0, 0, (), g, develop(g), np.zeros(6762), starting_fitness=0.9, final_fitness=0.1)
+    p2 = P.Individual(1, 0, (), g, develop(g), np.ones(6762), starting_fitness=0.2, final_fitness=0.8)
+    for profile, expected in (("reference", 0.0), ("clean", 1.0)):
+        cfg = _config(profile=profile, brain_reproduction="asexual")
+        child = P.reproduce(cfg, [p1, p2], [(0, 1)], rng, db, 1, 2)[0]
+        # mutation adds N(0, 0.5) to ~80% of genes: the median stays at the chosen parent's value
+        assert abs(np.median(child.brain) - expected) < 0.05
+        assert child.parents == (0, 1) and child.generation == 1 and child.id == 2
+
+
+def test_reference_body_is_mutated_copy_of_parent1():
+    db = G.innovation_database()
+    from mjxevo.body import develop
+
+    g1, g2 = G.initial_genome(db, 5), G.initial_genome(db, 6)
+    pop = [P.Individual(0, 0, (), g1, develop(g1), np.zeros(6762)), P.Individual(1, 0, (), g2, develop(g2), np.zeros(6762))]
+    cfg = _config()
+    db2 = G.multineat.InnovationDatabase()
+    db2.Deserialize(db.Serialize())  # the same innovation history for both
+    rng_a, rng_b = np.random.default_rng(7), np.random.default_rng(7)
+    child = P.reproduce(cfg, pop, [(0, 1)], rng_a, db, 1, 2)[0]
+    expected = G.mutate(G.multineat.Genome(g1), db2, G.draw_multineat_seed(rng_b))
+    assert G.serialize(child.genome) == G.serialize(expected)
+
+
+def test_lamarckian_writes_learned_weights_back_darwinian_does_not(tmp_path):
+    for inh in ("lamarckian", "darwinian"):
+        cfg = _config(inheritance=inh, name=inh)
+        sweep = _sweep(tmp_path, [(cfg, 0)], name=inh)
+        sweep.run()
+        run = sweep.runs[0]
+        for ind in run.population:
+            if ind.body.num_hinges == 0 or ind.generation == 0:
+                continue
+            lay = brain_layout(ind.body)
+            learned = extract_params(lay, ind.saved_brain)
+            carried = extract_params(lay, ind.brain)
+            assert ind.final_fitness == pytest.approx(-np.mean((learned - 1) ** 2), abs=1e-5)
+            if inh == "lamarckian":
+                np.testing.assert_array_equal(ind.brain, ind.saved_brain)
+            else:
+                assert not np.allclose(carried, learned)  # the unlearned genotype is carried on
+                untouched = np.setdiff1d(np.arange(6762), lay.gene_indices)
+                np.testing.assert_array_equal(ind.brain[untouched], ind.saved_brain[untouched])
+        sweep.close()
+
+
+def test_generation0_darwinian_switch(tmp_path):
+    for learned0 in (True, False):
+        cfg = _config(inheritance="darwinian", name=f"d{learned0}", semantics={"darwinian_learned_generation0": learned0},
+                      evolution={"population_size": 6, "offspring_size": 3, "generations": 1})
+        sweep = _sweep(tmp_path, [(cfg, 0)], name=f"d{learned0}")
+        sweep.run()
+        learners = [i for i in sweep.runs[0].population if i.body.num_hinges > 0]
+        assert learners
+        same = [np.array_equal(i.brain, i.saved_brain) for i in learners]
+        assert all(same) if learned0 else not any(same)
+        sweep.close()
+
+
+def test_hingeless_robots_get_zero_fitness_and_no_learning(tmp_path):
+    cfg = _config(evolution={"population_size": 8, "offspring_size": 3, "generations": 1})
+    sweep = _sweep(tmp_path, [(cfg, 0)])
+    sweep.run()
+    pop = sweep.runs[0].population
+    hingeless = [i for i in pop if i.body.num_hinges == 0]
+    assert hingeless  # the seed-42 initial population has core-only bodies (SPEC §2.3)
+    for i in hingeless:
+        assert i.starting_fitness == 0.0 and i.final_fitness == 0.0 and len(i.learning_curve) == 0
+    sweep.close()
+
+
+def test_counts_and_database(tmp_path):
+    cfg = _config()
+    sweep = _sweep(tmp_path, [(cfg, 0), (cfg, 1)])
+    sweep.run()
+    db = sweep.db
+    for run in sweep.runs:
+        gens = db.generations(run.run_id)
+        assert [g["generation"] for g in gens] == [0, 1, 2]
+        assert len(db.population(run.run_id, 2)) == 6
+        assert run.next_id == 6 + 3 * 2
+        learners = [i for i in db.individuals(run.run_id) if i.num_hinges > 0]
+        assert all(len(i.learning_curve) == 3 for i in learners)
+        assert all(np.all(np.diff(i.learning_curve) >= 0) for i in learners)  # elitist
+        assert gens[1]["episodes"] == sum(1 for i in db.individuals(run.run_id, 1) if i.num_hinges > 0) * (4 + 2 * 12)
+    # shared initial population: both seeds start from the same genomes, then diverge
+    a, b = (db.individuals(r.run_id, 0) for r in sweep.runs)
+    assert [x.body_genome for x in a] == [x.body_genome for x in b]
+    assert db.dump(sweep.runs[0].run_id)["individuals"] != db.dump(sweep.runs[1].run_id)["individuals"]
+    sweep.close()
+
+
+def test_same_seed_same_results_and_in_process_resume(tmp_path):
+    cfg = _config()
+    full = _sweep(tmp_path, [(cfg, 3)], name="full")
+    full.run()
+    part = _sweep(tmp_path, [(cfg, 3)], name="part", stop_after=1)
+    part.run()
+    part.close()
+    resumed = _sweep(tmp_path, [(cfg, 3)], name="part", resume=True)
+    assert resumed.runs[0].generation == 0
+    resumed.run()
+    again = _sweep(tmp_path, [(cfg, 3)], name="again")
+    again.run()
+    d_full = full.db.dump(full.runs[0].run_id)
+    assert resumed.db.dump(resumed.runs[0].run_id) == d_full
+    assert again.db.dump(again.runs[0].run_id) == d_full
+    for s in (full, resumed, again):
+        s.close()
+
+
+def test_existing_output_needs_resume(tmp_path):
+    cfg = _config(evolution={"population_size": 6, "offspring_size": 3, "generations": 1})
+    s = _sweep(tmp_path, [(cfg, 0)])
+    s.run()
+    s.close()
+    with pytest.raises(RuntimeError, match="--resume"):
+        _sweep(tmp_path, [(cfg, 0)])
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("1,5,7-8") == [1, 5, 7, 8]
+    for bad in ("a", "3-1", "1-"):
+        with pytest.raises(ValueError):
+            parse_seeds(bad)
+
+
+def _mjxevo(*args):
+    return [sys.executable, "-m", "mjxevo", *args]
+
+
+def test_killed_run_resumes_to_identical_results(tmp_path):
+    """The real smoke pipeline on CPU MuJoCo, 3 generations: SIGKILL during generation 1 or 2, resume,
+    and compare every table with an uninterrupted run."""
+    cfg = tmp_path / "smoke3.yaml"
+    cfg.write_text((ROOT / "configs" / "smoke.yaml").read_text().replace("generations: 2", "generations: 3"))
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    ref = tmp_path / "ref"
+    subprocess.run(_mjxevo("run", str(cfg), "--seed", "5", "--out", str(ref), "--quiet"), check=True, env=env, capture_output=True)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(_mjxevo("run", str(cfg), "--seed", "5", "--out", str(out), "--quiet"), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ck = out / "checkpoints" / "smoke_seed5"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (ck.exists() and any(p.name == "0" for p in ck.iterdir())):
+        time.sleep(0.05)
+    time.sleep(0.5)  # into generation 1
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode != 0, "the run finished before it could be killed"
+    res = subprocess.run(_mjxevo("run", str(cfg), "--seed", "5", "--out", str(out), "--quiet"), env=env, capture_output=True, text=True)
+    assert res.returncode == 2 and "--resume" in res.stderr
+    subprocess.run(_mjxevo("run", str(cfg), "--seed", "5", "--out", str(out), "--resume", "--quiet"), check=True, env=env, capture_output=True)
+    from mjxevo.store.db import ResultsDB
+
+    with ResultsDB(ref / "results.sqlite") as a, ResultsDB(out / "results.sqlite") as b:
+        ra, rb = a.runs()[0]["run_id"], b.runs()[0]["run_id"]
+        assert a.dump(ra) == b.dump(rb)
+        assert a.last_generation(ra) == 2
