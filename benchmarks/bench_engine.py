@@ -39,9 +39,7 @@ def workload(num_bodies: int, candidates: int, seed: int):
     db = G.innovation_database()
     bodies, texts, params = [], [], []
     while len(bodies) < num_bodies:
-        g = G.random_initial_genome(rng, db)
-        for _ in range(int(rng.integers(0, 21))):
-            g = G.mutate(g, db, G.draw_multineat_seed(rng))
+        g = G.random_drifted_genome(rng, db, 20)
         body = develop(g)
         if body.num_hinges == 0:
             continue

@@ -36,9 +36,7 @@ def make_pairs(n: int, seed: int) -> list[tuple[str, np.ndarray]]:
     db = G.innovation_database()
     out = []
     while len(out) < n:
-        g = G.random_initial_genome(rng, db)
-        for _ in range(int(rng.integers(0, 21))):
-            g = G.mutate(g, db, G.draw_multineat_seed(rng))
+        g = G.random_drifted_genome(rng, db, 20)
         body = develop(g)
         brain = B.random_genotype(rng)
         if body.num_hinges == 0:

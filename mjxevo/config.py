@@ -128,6 +128,9 @@ PHYSICS_PRESETS: dict[str, Physics] = {
     "implicit1ms_floor": Physics(integrator="implicitfast", timestep=0.001, iterations=4, ls_iterations=4, self_collision=False),
     "implicit2ms_floor_it10": Physics(integrator="implicitfast", timestep=0.002, iterations=10, ls_iterations=10, self_collision=False),
     "implicit05ms_full": Physics(integrator="implicitfast", timestep=0.0005),
+    "implicit1ms_floor_it10": Physics(integrator="implicitfast", timestep=0.001, iterations=10, ls_iterations=10, self_collision=False),
+    "implicit15ms_floor_it10": Physics(integrator="implicitfast", timestep=0.0015, iterations=10, ls_iterations=10, self_collision=False),
+    "implicit2ms_floor_it20": Physics(integrator="implicitfast", timestep=0.002, iterations=20, ls_iterations=20, self_collision=False),
     "rk4_2ms_floor": Physics(integrator="RK4", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
     "implicit5ms_floor_mcp12": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False, max_contact_points=12),
 }

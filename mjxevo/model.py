@@ -15,23 +15,8 @@ import numpy as np
 
 from mjxevo.body import modules as cat
 from mjxevo.body.modules import ModuleType
-from mjxevo.body.tree import Body
+from mjxevo.body.tree import Body, rot_x, rot_z
 from mjxevo.config import Physics, Semantics
-
-# Exact (cos, sin) of quarter turns: module orientations are signed permutation matrices, so we
-# never let cos(pi/2) = 6e-17 leak into positions, quaternions or inertias.
-_COS_SIN = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
-
-
-def rot_z(quarter_turns: int) -> np.ndarray:
-    c, s = _COS_SIN[quarter_turns % 4]
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rot_x(quarter_turns: int) -> np.ndarray:
-    c, s = _COS_SIN[quarter_turns % 4]
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
 
 _X = np.array([1.0, 0.0, 0.0])
 
@@ -260,6 +245,23 @@ ROBOT_CONTYPE_NO_SELF = 2
 ROBOT_CONAFFINITY_NO_SELF = 1
 
 
+def option_xml(physics: Physics) -> str:
+    o = physics
+    return (
+        f'  <option timestep="{o.timestep!r}" integrator="{o.integrator}" solver="{o.solver}" '
+        f'iterations="{o.iterations}" ls_iterations="{o.ls_iterations}" tolerance="{o.tolerance!r}" '
+        f'cone="{o.cone}" gravity="0 0 -9.81"/>'
+    )
+
+
+def custom_xml(physics: Physics) -> list[str]:
+    """MJX's contact caps as MJCF custom numerics (C MuJoCo ignores them)."""
+    caps = [(n, getattr(physics, n)) for n in ("max_contact_points", "max_geom_pairs")]
+    if all(v is None for _, v in caps):
+        return []
+    return ["  <custom>", *(f'    <numeric name="{n}" data="{v}"/>' for n, v in caps if v is not None), "  </custom>"]
+
+
 def mjcf(body: Body, semantics: Semantics, physics: Physics) -> str:
     """The exact MJCF of a body for a semantics profile and physics settings.
 
@@ -316,14 +318,9 @@ def mjcf(body: Body, semantics: Semantics, physics: Physics) -> str:
             emit(c, indent + "  ")
         lines.append(f"{indent}</body>")
 
-    o = physics
     lines.append('<mujoco model="robot">')
     lines.append('  <compiler angle="radian" inertiafromgeom="auto"/>')
-    lines.append(
-        f'  <option timestep="{o.timestep!r}" integrator="{o.integrator}" solver="{o.solver}" '
-        f'iterations="{o.iterations}" ls_iterations="{o.ls_iterations}" tolerance="{o.tolerance!r}" '
-        f'cone="{o.cone}" gravity="0 0 -9.81"/>'
-    )
+    lines.append(option_xml(physics))
     lines.append("  <worldbody>")
     lines.append('    <geom name="floor" type="plane" size="10 10 1"/>')
     lines.append(
@@ -342,10 +339,6 @@ def mjcf(body: Body, semantics: Semantics, physics: Physics) -> str:
             lines.append(f'    <position name="pos{d}" joint="hinge{d}" kp="{cat.ACTUATOR_KP!r}"/>')
             lines.append(f'    <velocity name="vel{d}" joint="hinge{d}" kv="{cat.ACTUATOR_KV!r}"/>')
         lines.append("  </actuator>")
-    caps = [(n, getattr(physics, n)) for n in ("max_contact_points", "max_geom_pairs")]
-    if any(v is not None for _, v in caps):
-        lines.append("  <custom>")
-        lines += [f'    <numeric name="{n}" data="{v}"/>' for n, v in caps if v is not None]
-        lines.append("  </custom>")
+    lines += custom_xml(physics)
     lines.append("</mujoco>")
     return "\n".join(lines) + "\n"

@@ -18,9 +18,7 @@ def _bodies(n, seed):
     db = G.innovation_database()
     out = []
     while len(out) < n:
-        g = G.random_initial_genome(rng, db)
-        for _ in range(int(rng.integers(0, 20))):
-            g = G.mutate(g, db, G.draw_multineat_seed(rng))
+        g = G.random_drifted_genome(rng, db, 19)
         out.append((develop(g, "argmin" if len(out) % 2 == 0 else "argmax"), rng))
     return out
 

@@ -165,3 +165,12 @@ def write_genome(genome: multineat.Genome, path: str | Path) -> None:
 def random_initial_genome(rng: np.random.Generator, innov_db: multineat.InnovationDatabase | None = None) -> multineat.Genome:
     """An initial genome (SPEC §2.3) whose multineat seed is drawn from `rng`."""
     return initial_genome(innov_db if innov_db is not None else innovation_database(), draw_multineat_seed(rng))
+
+
+def random_drifted_genome(rng: np.random.Generator, innov_db: multineat.InnovationDatabase, max_mutations: int) -> multineat.Genome:
+    """An initial genome plus 0..max_mutations further mutations (uniform): bodies as a drifting
+    population holds them; used for test and benchmark samples."""
+    genome = random_initial_genome(rng, innov_db)
+    for _ in range(int(rng.integers(0, max_mutations + 1))):
+        genome = mutate(genome, innov_db, draw_multineat_seed(rng))
+    return genome

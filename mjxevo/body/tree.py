@@ -123,9 +123,9 @@ class Body:
         m = self.modules[i]
         while m.parent >= 0:
             parent = self.modules[m.parent]
-            pos = _rot_x(m.rotation) @ pos
+            pos = rot_x(m.rotation) @ pos
             pos = pos + np.array([1.0, 0.0, 0.0])
-            pos = _rot_z(SLOT_QUARTER_TURNS[parent.type][m.slot]) @ pos
+            pos = rot_z(SLOT_QUARTER_TURNS[parent.type][m.slot]) @ pos
             pos = np.round(pos)
             m = parent
         return (int(pos[0]), int(pos[1]), int(pos[2]))
@@ -140,17 +140,21 @@ class Body:
         return SLOT_NAMES[self.modules[m.parent].type][m.slot]
 
 
-def _rot_z(quarter_turns: int) -> np.ndarray:
+# Exact (cos, sin) of quarter turns: module orientations are signed permutation matrices, so we
+# never let cos(pi/2) = 6e-17 leak into positions, quaternions or inertias.
+_COS_SIN = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
+
+
+def rot_z(quarter_turns: int) -> np.ndarray:
+    """Yaw by k quarter turns about the local z axis, exactly."""
     c, s = _COS_SIN[quarter_turns % 4]
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _rot_x(quarter_turns: int) -> np.ndarray:
+def rot_x(quarter_turns: int) -> np.ndarray:
+    """Roll by k quarter turns about the local x axis (the attachment axis), exactly."""
     c, s = _COS_SIN[quarter_turns % 4]
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-_COS_SIN = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 
 
 def finalize_ids(types: Sequence[ModuleType], children: Sequence[Sequence[int]]) -> list[int]:

@@ -24,7 +24,7 @@ import numpy as np
 from mjxevo.body.modules import ACTUATOR_KP, ACTUATOR_KV, HINGE_RANGE
 from mjxevo.body.tree import Body
 from mjxevo.config import Physics, Semantics
-from mjxevo.model import mjcf
+from mjxevo.model import custom_xml, mjcf, option_xml
 from mjxevo.sim import hinge_trees as ht
 
 PAD_MARGIN = -1.0e3
@@ -192,14 +192,9 @@ def template_mjcf(template: Template, semantics: Semantics, physics: Physics) ->
             body(c, indent + "  ")
         lines.append(f"{indent}</body>")
 
-    o = physics
     lines.append('<mujoco model="template">')
     lines.append('  <compiler angle="radian" inertiafromgeom="false"/>')
-    lines.append(
-        f'  <option timestep="{o.timestep!r}" integrator="{o.integrator}" solver="{o.solver}" '
-        f'iterations="{o.iterations}" ls_iterations="{o.ls_iterations}" tolerance="{o.tolerance!r}" '
-        f'cone="{o.cone}" gravity="0 0 -9.81"/>'
-    )
+    lines.append(option_xml(physics))
     lines.append("  <worldbody>")
     lines.append('    <geom name="floor" type="plane" size="10 10 1"/>')
     body(0, "    ")
@@ -210,11 +205,7 @@ def template_mjcf(template: Template, semantics: Semantics, physics: Physics) ->
             lines.append(f'    <position joint="hinge{n}" kp="{ACTUATOR_KP!r}"/>')
             lines.append(f'    <velocity joint="hinge{n}" kv="{ACTUATOR_KV!r}"/>')
         lines.append("  </actuator>")
-    caps = [(k, getattr(o, k)) for k in ("max_contact_points", "max_geom_pairs")]
-    if any(v is not None for _, v in caps):
-        lines.append("  <custom>")
-        lines += [f'    <numeric name="{k}" data="{v}"/>' for k, v in caps if v is not None]
-        lines.append("  </custom>")
+    lines += custom_xml(physics)
     lines.append("</mujoco>")
     return "\n".join(lines)
 

@@ -1,0 +1,68 @@
+"""Wall time per generation of the full experiment at paper scale, extrapolated to a 30-generation run.
+
+    python benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --seeds 0 --generations 2 --out one.json
+    python benchmarks/bench_evolution.py configs/paper/reference/*.yaml --seeds 0-1 --generations 2 --out sweep.json
+
+Generation 0 learns the 50 initial robots, later generations 25 children each; the estimate of a full
+run is t(gen 0) + 29 * t(gen 1) (compile time is reported separately, it is paid once per process).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from mjxevo.config import load_experiment
+from mjxevo.evolve.run import Sweep, parse_seeds
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("configs", nargs="+", type=Path)
+    p.add_argument("--seeds", default="0")
+    p.add_argument("--generations", type=int, default=2, help="generations to time (>= 2)")
+    p.add_argument("--out", type=Path, required=True)
+    a = p.parse_args()
+    import jax
+    import mujoco
+
+    configs = [load_experiment(c) for c in a.configs]
+    runs = [(c, s) for c in configs for s in parse_seeds(a.seeds)]
+    out_dir = Path(tempfile.mkdtemp(prefix="mjxevo-bench-"))
+    sweep = Sweep(runs, out_dir, progress=False, verbose=True)
+    times = []
+    for g in range(a.generations):
+        t0 = time.perf_counter()
+        stats = sweep.step()
+        times.append({"generation": g, "wall_s": time.perf_counter() - t0, **stats})
+        print(json.dumps(times[-1]), flush=True)
+    engines = {str(k[0]): dataclasses.asdict(e.stats) for k, e in sweep.engines.items()}
+    sweep.close()
+    compile_s = sum(e["compile_s"] for e in engines.values())
+    t0, t1 = times[0]["wall_s"], times[1]["wall_s"]
+    gens = configs[0].evolution.generations
+    result = {
+        "command": " ".join(sys.argv),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "mujoco": mujoco.__version__,
+        "runs": len(runs),
+        "configs": [str(c) for c in a.configs],
+        "generations": times,
+        "engines": engines,
+        "compile_s": compile_s,
+        "estimated_full_run_s": t0 + (gens - 1) * t1,
+        "estimated_full_run_s_without_compile": t0 + (gens - 1) * t1 - compile_s,
+    }
+    a.out.write_text(json.dumps(result, indent=1))
+    print(f"gen0 {t0:.1f} s, gen1 {t1:.1f} s, compile {compile_s:.1f} s -> {gens} generations ~ {result['estimated_full_run_s'] / 60:.1f} min for {len(runs)} run(s)")
+
+
+if __name__ == "__main__":
+    main()
