@@ -31,7 +31,7 @@ import numpy as np
 from mjxevo.body import develop
 from mjxevo.body import genotype as G
 from mjxevo.brain import cpg_network
-from mjxevo.config import PHYSICS_PRESETS, Physics, semantics
+from mjxevo.config import PHYSICS_PRESETS, Physics, fast_physics, semantics
 
 
 def workload(num_bodies: int, candidates: int, seed: int):
@@ -157,7 +157,7 @@ def card() -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--physics", choices=sorted(PHYSICS_PRESETS), default="fast")
+    p.add_argument("--physics", choices=sorted(PHYSICS_PRESETS) + ["fast"], default="fast", help="preset; fast = the task's fast default")
     p.add_argument("--task", choices=["rotation", "navigation"], default="rotation")
     p.add_argument("--runs", type=int, default=1)
     p.add_argument("--bodies", type=int, default=25)
@@ -175,7 +175,7 @@ def main() -> None:
     import jax
     import mujoco
 
-    physics = PHYSICS_PRESETS[a.physics]
+    physics = fast_physics(a.task) if a.physics == "fast" else PHYSICS_PRESETS[a.physics]
     duration = a.duration or semantics("reference").duration(a.task)
     t0 = time.perf_counter()
     bodies, texts, params = workload(a.runs * a.bodies, a.candidates, a.seed)

@@ -134,7 +134,16 @@ PHYSICS_PRESETS: dict[str, Physics] = {
     "rk4_2ms_floor": Physics(integrator="RK4", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
     "implicit5ms_floor_mcp12": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False, max_contact_points=12),
 }
-PHYSICS_PRESETS["fast"] = PHYSICS_PRESETS["implicit5ms_floor_mcp12"]
+# The fast defaults, per task, chosen by the fidelity study (README, benchmarks/results/fidelity_*.json):
+# the largest timestep whose fitness keeps Spearman >= 0.9 against the reference on 200 random
+# body/brain pairs. Navigation (60 s, steering) is far more sensitive than rotation.
+PHYSICS_PRESETS["fast_rotation"] = PHYSICS_PRESETS["implicit4ms_floor"]
+PHYSICS_PRESETS["fast_navigation"] = PHYSICS_PRESETS["implicit1ms_floor"]
+
+
+def fast_physics(task: str) -> Physics:
+    """`physics: fast` in a config: the task's fast default."""
+    return PHYSICS_PRESETS[f"fast_{check_task(task)}"]
 
 CONTROL_PERIOD = 0.2  # s: 5 Hz control and sampling (SPEC §1.7)
 
@@ -373,9 +382,12 @@ def experiment_from_mapping(data: Mapping[str, Any], where: str) -> ExperimentCo
         sem = semantics(_coerce(str, data["profile"], "profile"), **overrides)
         physics_spec = data["physics"]
         preset = None
-        if isinstance(physics_spec, str):
+        if physics_spec == "fast":
+            task_name = data["task"] if data["task"] in TASKS else "rotation"
+            preset, physics = f"fast_{task_name}", fast_physics(task_name)
+        elif isinstance(physics_spec, str):
             if physics_spec not in PHYSICS_PRESETS:
-                raise ConfigError(f"physics: unknown preset {physics_spec!r}; expected a mapping or one of {', '.join(sorted(PHYSICS_PRESETS))}")
+                raise ConfigError(f"physics: unknown preset {physics_spec!r}; expected a mapping, 'fast' or one of {', '.join(sorted(PHYSICS_PRESETS))}")
             preset, physics = physics_spec, PHYSICS_PRESETS[physics_spec]
         else:
             physics = from_mapping(Physics, physics_spec, "physics", required=("integrator", "timestep"))

@@ -1,6 +1,6 @@
 """The batched MJX engine: many robots of different bodies, each with a batch of brains, per call.
 
-    engine = Engine(physics=PHYSICS_PRESETS["fast"], semantics=semantics("reference"))
+    engine = Engine(physics=fast_physics("rotation"), semantics=semantics("reference"))
     result = engine.evaluate(bodies, params, task="rotation")   # params[i]: (n_i, P_i) CPG vectors
 
 Bodies are grouped by template (`templates.TemplateLibrary`); each group's episodes are padded to a
