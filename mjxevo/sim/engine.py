@@ -113,11 +113,7 @@ class Engine:
     def placement(self, body: Body) -> Placement:
         key = mjcf(body, self.semantics, self.physics)
         if key not in self._placements:
-            from mjxevo.sim import hinge_trees as ht
-
-            ti = self.library.index(ht.hinge_tree(body)[0])
-            models = _LazyModels(self, ti)
-            self._placements[key] = place(body, self.library, models, self.semantics, self.physics)
+            self._placements[key] = place(body, self.library, _LazyModels(self), self.semantics, self.physics, xml=key)
         return self._placements[key]
 
     # --- programs ---------------------------------------------------------------------------------
@@ -240,7 +236,7 @@ class Engine:
 class _LazyModels:
     """Sequence-like access to the engine's template C models, compiling only what is asked."""
 
-    def __init__(self, engine: Engine, index: int):
+    def __init__(self, engine: Engine):
         self._engine = engine
 
     def __getitem__(self, i: int) -> mujoco.MjModel:

@@ -239,14 +239,20 @@ class Placement:
 
 
 def place(
-    body: Body, library: TemplateLibrary, template_model: Sequence[mujoco.MjModel], semantics: Semantics, physics: Physics
+    body: Body,
+    library: TemplateLibrary,
+    template_model: Sequence[mujoco.MjModel],
+    semantics: Semantics,
+    physics: Physics,
+    xml: str | None = None,
 ) -> Placement:
-    """Scatter the body's exact compiled model into the smallest template containing it."""
+    """Scatter the body's exact compiled model (from `xml`, default its MJCF) into the smallest
+    template containing it; `template_model[i]` is template i compiled by C MuJoCo."""
     tree, order = ht.hinge_tree(body)
     ti = library.index(tree)
     tpl = library.templates[ti]
     tm = template_model[ti]
-    em = mujoco.MjModel.from_xml_string(mjcf(body, semantics, physics))
+    em = mujoco.MjModel.from_xml_string(xml if xml is not None else mjcf(body, semantics, physics))
     emb = ht.embedding(tree, tpl.tree)
     f = {name: np.array(getattr(tm, name), copy=True) for name in ROBOT_FIELDS}
 
