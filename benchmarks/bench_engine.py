@@ -74,10 +74,10 @@ def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
             "mean_episode_s_one_core": float(np.mean(per))}
 
 
-def engine_run(bodies, params, task, physics, duration, buckets, verbose=True):
+def engine_run(bodies, params, task, physics, duration, buckets, library, verbose=True):
     from mjxevo.sim.engine import DEFAULT_BUCKETS, Engine
 
-    eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS,
+    eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS, library=library,
                  cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose)
     t0 = time.perf_counter()
     eng.evaluate(bodies, params, task, duration=duration)
@@ -107,17 +107,16 @@ def engine_run(bodies, params, task, physics, duration, buckets, verbose=True):
     }
 
 
-def padding_study(bodies, task, physics, duration, n_bodies, batch):
+def padding_study(bodies, task, physics, duration, n_bodies, batch, lib):
     """Steps/s of a body in its template vs in an exact template (its own tree, its own geom counts)."""
     from mjxevo.sim import hinge_trees as ht
     from mjxevo.sim.engine import Engine
     from mjxevo.sim.templates import Template, TemplateLibrary
 
     sem = semantics("reference")
-    lib = TemplateLibrary.build()
     by_template: dict[int, list] = {}
     for b in bodies:
-        by_template.setdefault(lib.index(ht.hinge_tree(b)[0]), []).append(b)
+        by_template.setdefault(lib.index_of(b), []).append(b)
     chosen = [v[0] for _, v in sorted(by_template.items(), key=lambda kv: -len(kv[1]))[:n_bodies]]
     rows = []
     for body in chosen:
@@ -128,7 +127,7 @@ def padding_study(bodies, task, physics, duration, n_bodies, batch):
 
         em = mujoco.MjModel.from_xml_string(mjcf(body, sem, physics))
         slots = tuple(int(em.body_geomnum[1 if rb == -1 else 2 + rb]) for rb in order)
-        exact_lib = TemplateLibrary((Template(tree, slots),), lib.max_hinges, lib.slack)
+        exact_lib = TemplateLibrary((Template(tree, slots),), lib.max_hinges, lib.slack, 1)
         p = np.random.default_rng(0).normal(size=(batch, cpg_network(body).num_params))
         row = {"hinges": body.num_hinges, "exact_geoms": int(sum(slots))}
         for name, library in (("padded", lib), ("exact", exact_lib)):
@@ -170,6 +169,8 @@ def main() -> None:
     p.add_argument("--padding", type=int, default=0, help="padding study on this many bodies (0: skip)")
     p.add_argument("--padding-batch", type=int, default=2048)
     p.add_argument("--no-engine", action="store_true")
+    p.add_argument("--max-hinges", type=int, default=12, help="template library: most hinges of a template")
+    p.add_argument("--slack", type=float, default=0.34, help="template library: hinge slack of the tiered cover")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     import jax
@@ -179,6 +180,9 @@ def main() -> None:
     duration = a.duration or semantics("reference").duration(a.task)
     t0 = time.perf_counter()
     bodies, texts, params = workload(a.runs * a.bodies, a.candidates, a.seed)
+    from mjxevo.sim.templates import TemplateLibrary
+
+    library = TemplateLibrary.build(a.max_hinges, a.slack)
     result = {
         "command": " ".join(sys.argv),
         "card": card(),
@@ -188,6 +192,7 @@ def main() -> None:
         "host_cpus": os.cpu_count(),
         "python": platform.python_version(),
         "physics_preset": a.physics,
+        "library": {"max_hinges": a.max_hinges, "slack": a.slack, "templates": len(library.templates), "tight": library.num_tight},
         "physics": dataclasses.asdict(physics),
         "task": a.task,
         "duration": duration,
@@ -199,13 +204,13 @@ def main() -> None:
     }
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
-        result["engine"] = engine_run(bodies, params, a.task, physics, duration, a.buckets)
+        result["engine"] = engine_run(bodies, params, a.task, physics, duration, a.buckets, library)
         print("engine:", json.dumps(result["engine"]), flush=True)
     if a.cpu_episodes:
         result["cpu"] = cpu_baseline(texts, params, a.task, physics, duration, a.cpu_episodes, a.cpu_workers)
         print("cpu:", json.dumps(result["cpu"]), flush=True)
     if a.padding:
-        result["padding"] = padding_study(bodies, a.task, physics, duration, a.padding, a.padding_batch)
+        result["padding"] = padding_study(bodies, a.task, physics, duration, a.padding, a.padding_batch, library)
     if "engine" in result and "cpu" in result:
         result["speedup_vs_cpu"] = result["engine"]["sim_s_per_s"] / result["cpu"]["sim_s_per_s"]
     tmp = Path(str(a.out) + ".tmp")

@@ -43,17 +43,38 @@ def test_supertree_and_embedding():
 def test_every_hinge_tree_fits_a_template(library):
     trees = ht.enumerate_hinge_trees()
     for t in trees:
-        i = library.index(t)
+        # even the most boxes any robot with this hinge tree can put on each body fit some template
+        worst = max_boxes(t)
+        i = library.index(t, worst)
         tpl = library.templates[i]
         assert ht.embeds(t, tpl.tree)
         assert tpl.num_hinges <= library.max_hinges
-        # the geom slots hold the most boxes any robot with this hinge tree can put on each body
         for u, v in enumerate(ht.embedding(t, tpl.tree)):
-            assert tpl.geom_slots[v] >= max_boxes(t)[u]
-    # padding bound of the tiered cover: a tree of h hinges sits in a template of at most h + max(1, ceil(slack h))
-    for t in trees:
+            assert tpl.geom_slots[v] >= worst[u]
+        # padding bound of the tiered cover: h hinges sit in a template of at most h + max(1, ceil(slack h))
         h = ht.num_hinges(t)
-        assert library.templates[library.index(t)].num_hinges <= max(h, min(library.max_hinges, h + max(1, int(np.ceil(library.slack * h)))))
+        assert tpl.num_hinges <= max(h, min(library.max_hinges, h + max(1, int(np.ceil(library.slack * h)))))
+
+
+def test_tight_templates_hold_typical_bodies(library):
+    """Geom slots of the tight templates come from a fixed sample; on an independent sample every body
+    fits and the geom padding stays far below the wide (worst-case) slots' 2.4x."""
+    from mjxevo.sim.templates import node_boxes
+
+    rng = np.random.default_rng(99)
+    db = G.innovation_database()
+    slots = boxes_total = 0
+    for _ in range(300):
+        body = develop(G.random_drifted_genome(rng, db, 30))
+        if not body.num_hinges:
+            continue
+        tree, _, boxes = node_boxes(body)
+        i = library.index(tree, boxes)
+        tpl = library.templates[i]
+        assert all(boxes[u] <= tpl.geom_slots[v] for u, v in enumerate(ht.embedding(tree, tpl.tree)))
+        slots += tpl.num_geoms
+        boxes_total += sum(boxes)
+    assert slots / boxes_total < 1.8
 
 
 def test_library_is_deterministic_and_bounded(library):
@@ -62,8 +83,8 @@ def test_library_is_deterministic_and_bounded(library):
     # Programs a run can need: one per (template, bucket, task, duration); both bounded here.
     from mjxevo.sim.engine import DEFAULT_BUCKETS
 
-    assert len(library.templates) <= 64
-    assert len(library.templates) * len(DEFAULT_BUCKETS) <= 64 * 5
+    assert len(library.templates) <= 128
+    assert 0 < library.num_tight < len(library.templates)
 
 
 def test_hinge_tree_of_bodies_matches_rigid_bodies():

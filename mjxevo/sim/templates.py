@@ -122,33 +122,86 @@ def tiered_cover(trees: Sequence[ht.Tree], max_hinges: int, slack: float) -> lis
     return sorted(set(templates), key=lambda t: (ht.size(t), t))
 
 
+def node_boxes(body: Body) -> tuple[ht.Tree, list[int], list[int]]:
+    """(hinge tree, robot rigid body per pre-order node, boxes on each node's rigid body)."""
+    from mjxevo.model import rigid_bodies
+
+    tree, order = ht.hinge_tree(body)
+    rbs = rigid_bodies(body)
+    return tree, order, [len(rbs[0 if rb == -1 else rb + 1].boxes) for rb in order]
+
+
+def _fits(tree: ht.Tree, boxes: Sequence[int], template: Template) -> bool:
+    if not ht.embeds(tree, template.tree):
+        return False
+    return all(boxes[u] <= template.geom_slots[v] for u, v in enumerate(ht.embedding(tree, template.tree)))
+
+
 @dataclasses.dataclass(frozen=True)
 class TemplateLibrary:
-    """Templates sorted by size; every hinge tree of <= 9 non-core modules fits one."""
+    """Templates in lookup order: first the *tight* ones (geom slots from a deterministic sample of
+    drifted random bodies), then the *wide* ones (the same trees with the worst-case slots over every
+    brick placement), so that every body of <= 10 modules fits some template while typical bodies pay
+    little geom padding. Each group is sorted by size."""
 
     templates: tuple[Template, ...]
     max_hinges: int
     slack: float
+    num_tight: int = 0
 
     @staticmethod
-    def build(max_hinges: int = 12, slack: float = 0.34) -> TemplateLibrary:
+    @functools.lru_cache(maxsize=8)
+    def build(max_hinges: int = 12, slack: float = 0.34, sample_size: int = 3000, sample_seed: int = 0) -> TemplateLibrary:
         """Deterministic: the same arguments give the same library."""
         trees = ht.enumerate_hinge_trees()
         tpl_trees = tiered_cover(trees, max_hinges, slack)
-        slots = {t: [0] * ht.size(t) for t in tpl_trees}
-        lib = [Template(t, ()) for t in tpl_trees]
-        for t in trees:  # geom slots: the worst case over the trees each template serves
-            i = _smallest(t, lib)
-            emb = ht.embedding(t, lib[i].tree)
-            for u, v in enumerate(emb):
-                slots[lib[i].tree][v] = max(slots[lib[i].tree][v], max_boxes(t)[u])
-        # Slots of nodes that no assigned tree uses still need one (inert) geom.
-        return TemplateLibrary(
-            tuple(Template(t, tuple(max(1, s) for s in slots[t])) for t in tpl_trees), max_hinges, slack
-        )
+        bare = [Template(t, ()) for t in tpl_trees]
+        wide = {t: [1] * ht.size(t) for t in tpl_trees}
+        for t in trees:  # worst case over the trees each template serves
+            tpl = bare[_smallest(t, bare)].tree
+            for u, v in enumerate(ht.embedding(t, tpl)):
+                wide[tpl][v] = max(wide[tpl][v], max_boxes(t)[u])
+        tight = {t: [1] * ht.size(t) for t in tpl_trees}
+        seen = set()
+        for tree, boxes in _sample_boxes(sample_size, sample_seed):
+            tpl = bare[_smallest(tree, bare)].tree
+            seen.add(tpl)
+            for u, v in enumerate(ht.embedding(tree, tpl)):
+                tight[tpl][v] = max(tight[tpl][v], boxes[u])
+        tight_t = [Template(t, tuple(tight[t])) for t in tpl_trees if t in seen and tight[t] != wide[t]]
+        wide_t = [Template(t, tuple(wide[t])) for t in tpl_trees]
+        return TemplateLibrary(tuple(tight_t + wide_t), max_hinges, slack, len(tight_t))
 
-    def index(self, tree: ht.Tree) -> int:
-        return _smallest(tree, list(self.templates))
+    def index(self, tree: ht.Tree, boxes: Sequence[int] | None = None) -> int:
+        """The smallest template (fewest hinges, then geoms) that contains the tree and, given the
+        boxes per pre-order node, has the geom slots for them."""
+        best = None
+        for i, tpl in enumerate(self.templates):
+            if (boxes is None and ht.embeds(tree, tpl.tree)) or (boxes is not None and _fits(tree, boxes, tpl)):
+                key = (tpl.num_hinges, tpl.num_geoms, i)
+                best = key if best is None or key < best else best
+        if best is None:
+            raise ValueError(f"no template holds this body (hinge tree of {ht.num_hinges(tree)} hinges, boxes {list(boxes or [])})")
+        return best[2]
+
+    def index_of(self, body: Body) -> int:
+        tree, _, boxes = node_boxes(body)
+        return self.index(tree, boxes)
+
+
+def _sample_boxes(n: int, seed: int) -> list[tuple[ht.Tree, list[int]]]:
+    from mjxevo.body import develop
+    from mjxevo.body import genotype as G
+
+    rng = np.random.default_rng(seed)
+    db = G.innovation_database()
+    out = []
+    for _ in range(n):
+        body = develop(G.random_drifted_genome(rng, db, 30))
+        if body.num_hinges:
+            tree, _, boxes = node_boxes(body)
+            out.append((tree, boxes))
+    return out
 
 
 def _smallest(tree: ht.Tree, templates: Sequence[Template]) -> int:
@@ -248,8 +301,8 @@ def place(
 ) -> Placement:
     """Scatter the body's exact compiled model (from `xml`, default its MJCF) into the smallest
     template containing it; `template_model[i]` is template i compiled by C MuJoCo."""
-    tree, order = ht.hinge_tree(body)
-    ti = library.index(tree)
+    tree, order, boxes = node_boxes(body)
+    ti = library.index(tree, boxes)
     tpl = library.templates[ti]
     tm = template_model[ti]
     em = mujoco.MjModel.from_xml_string(xml if xml is not None else mjcf(body, semantics, physics))
