@@ -207,7 +207,16 @@ class Engine:
         n_act = self.template_model(ti).nu
         E = bucket
         rows = chunk + [chunk[0]] * (E - len(chunk))  # pad with copies; results discarded
-        fields = {k: np.stack([placements[i].fields[k] for i, _ in rows]) for k in placements[chunk[0][0]].fields}
+        robots = sorted({i for i, _ in rows})
+        slot = {i: k for k, i in enumerate(robots)}
+        dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+        # Robot fields go to the device once per robot and are gathered there per episode (a robot's
+        # ~30 candidates share them).
+        index = jnp.asarray([slot[i] for i, _ in rows])
+        fields = {
+            k: jnp.take(jnp.asarray(np.stack([placements[i].fields[k] for i in robots]), dtype=dtype), index, axis=0)
+            for k in placements[robots[0]].fields
+        }
         cpg = np.zeros((E, 2 * H, 2 * H))
         state = np.zeros((E, 2 * H))
         act = np.full((E, H), n_act, dtype=np.int32)
@@ -222,9 +231,8 @@ class Engine:
             act[e, :n] = pl.dof_actuator[:n]
             joint[e, :n] = pl.dof_joint[:n]
             mask[e, :n] = True
-        dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
         return EpisodeBatch(
-            fields={k: jnp.asarray(v, dtype=dtype) for k, v in fields.items()},
+            fields=fields,
             cpg_matrix=jnp.asarray(cpg, dtype=dtype),
             cpg_state=jnp.asarray(state, dtype=dtype),
             dof_actuator=jnp.asarray(act),
