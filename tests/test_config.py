@@ -98,3 +98,62 @@ def test_shipped_episode_configs_load():
     assert len(files) >= 3
     for f in files:
         load_episode_config(f)
+
+
+EXPERIMENT = "name: e\nprofile: reference\ntask: rotation\nbrain_reproduction: sexual\ninheritance: lamarckian\nphysics: fast\n"
+
+
+def test_experiment_configs_ship_for_all_conditions():
+    import pathlib
+
+    from mjxevo.config import load_experiment
+
+    root = pathlib.Path(__file__).parent.parent / "configs"
+    seen = set()
+    for profile in ("reference", "clean"):
+        files = sorted((root / "paper" / profile).glob("*.yaml"))
+        assert len(files) == 8
+        for f in files:
+            c = load_experiment(f)
+            assert c.semantics.profile == profile
+            assert (c.evolution.population_size, c.evolution.offspring_size, c.evolution.generations) == (50, 25, 30)
+            assert c.learning.assessments == 280
+            assert c.physics_preset == f"fast_{c.task}"
+            seen.add((profile, c.task, c.brain_reproduction, c.inheritance))
+    assert len(seen) == 16
+    smoke = load_experiment(root / "smoke.yaml")
+    assert smoke.engine == "cpu" and smoke.evolution.generations == 2
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("colour: red\n", "unknown field.*colour"),
+        ("evolution: {population_size: 10, offspring_size: 20}\n", "offspring_size must be in 1..population_size"),
+        ("evolution: {generations: 0}\n", "generations must be >= 1"),
+        ("evolution: {population_size: ten}\n", "population_size: expected an integer"),
+        ("learning: {cross_prob: 1.5}\n", "cross_prob must be in"),
+        ("learning: {popsize: 10}\n", "unknown field.*popsize"),
+        ("engine: gpu\n", "engine: expected one of"),
+        ("semantics: {cpg_output: relu}\n", "cpg_output: expected one of"),
+        ("duration: -1\n", "duration must be > 0"),
+    ],
+)
+def test_bad_experiment_configs_name_the_field(tmp_path, extra, message):
+    from mjxevo.config import load_experiment
+
+    path = tmp_path / "exp.yaml"
+    path.write_text(EXPERIMENT + extra)
+    with pytest.raises(ConfigError, match=message) as info:
+        load_experiment(path)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize("drop", ["name", "task", "inheritance", "physics"])
+def test_experiment_missing_field(tmp_path, drop):
+    from mjxevo.config import load_experiment
+
+    path = tmp_path / "exp.yaml"
+    path.write_text("".join(line + "\n" for line in EXPERIMENT.splitlines() if not line.startswith(drop + ":")))
+    with pytest.raises(ConfigError, match=f"missing required field '{drop}'"):
+        load_experiment(path)
