@@ -74,7 +74,7 @@ def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
             "mean_episode_s_one_core": float(np.mean(per))}
 
 
-def engine_run(bodies, params, task, physics, duration, buckets, library, verbose=True):
+def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True):
     from mjxevo.sim.engine import DEFAULT_BUCKETS, Engine
 
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS, library=library,
@@ -83,11 +83,14 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, verbos
     eng.evaluate(bodies, params, task, duration=duration)
     first = time.perf_counter() - t0
     s1 = dataclasses.asdict(eng.stats)
-    # second call: warm programs, pure run time
-    eng.stats = type(eng.stats)()
-    t0 = time.perf_counter()
-    res = eng.evaluate(bodies, params, task, duration=duration)
-    wall = time.perf_counter() - t0
+    if repeat:  # second call: warm programs, pure run time
+        eng.stats = type(eng.stats)()
+        t0 = time.perf_counter()
+        res = eng.evaluate(bodies, params, task, duration=duration)
+        wall = time.perf_counter() - t0
+    else:  # one call: its wall time less compilation
+        res = None
+        wall = first - s1["compile_s"]
     s2 = dataclasses.asdict(eng.stats)
     groups = {}
     for b in bodies:
@@ -103,7 +106,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, verbos
         "templates_used": len(groups),
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
         "nonfinite": s2["nonfinite"],
-        "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])),
+        "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])) if res is not None else None,
     }
 
 
@@ -169,6 +172,7 @@ def main() -> None:
     p.add_argument("--padding", type=int, default=0, help="padding study on this many bodies (0: skip)")
     p.add_argument("--padding-batch", type=int, default=2048)
     p.add_argument("--no-engine", action="store_true")
+    p.add_argument("--once", action="store_true", help="one engine call (throughput from its wall time less compile time)")
     p.add_argument("--max-hinges", type=int, default=12, help="template library: most hinges of a template")
     p.add_argument("--slack", type=float, default=0.34, help="template library: hinge slack of the tiered cover")
     p.add_argument("--out", type=Path, required=True)
@@ -204,7 +208,7 @@ def main() -> None:
     }
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
-        result["engine"] = engine_run(bodies, params, a.task, physics, duration, a.buckets, library)
+        result["engine"] = engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once)
         print("engine:", json.dumps(result["engine"]), flush=True)
     if a.cpu_episodes:
         result["cpu"] = cpu_baseline(texts, params, a.task, physics, duration, a.cpu_episodes, a.cpu_workers)
