@@ -254,6 +254,17 @@ def option_xml(physics: Physics) -> str:
     )
 
 
+def header_xml(name: str, physics: Physics, inertiafromgeom: str) -> list[str]:
+    """The opening of a robot or template MJCF: compiler, options, world with the floor."""
+    return [
+        f'<mujoco model="{name}">',
+        f'  <compiler angle="radian" inertiafromgeom="{inertiafromgeom}"/>',
+        option_xml(physics),
+        "  <worldbody>",
+        '    <geom name="floor" type="plane" size="10 10 1"/>',
+    ]
+
+
 def custom_xml(physics: Physics) -> list[str]:
     """MJX's contact caps as MJCF custom numerics (C MuJoCo ignores them)."""
     caps = [(n, getattr(physics, n)) for n in ("max_contact_points", "max_geom_pairs")]
@@ -318,11 +329,7 @@ def mjcf(body: Body, semantics: Semantics, physics: Physics) -> str:
             emit(c, indent + "  ")
         lines.append(f"{indent}</body>")
 
-    lines.append('<mujoco model="robot">')
-    lines.append('  <compiler angle="radian" inertiafromgeom="auto"/>')
-    lines.append(option_xml(physics))
-    lines.append("  <worldbody>")
-    lines.append('    <geom name="floor" type="plane" size="10 10 1"/>')
+    lines += header_xml("robot", physics, "auto")
     lines.append(
         f'    <body name="{ROOT_NAME}" pos="0 0 {_fmt([spawn_height(body)])}" '
         f'quat="{_fmt(yaw_quat(semantics.initial_yaw_deg))}">'

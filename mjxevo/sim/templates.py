@@ -24,7 +24,7 @@ import numpy as np
 from mjxevo.body.modules import ACTUATOR_KP, ACTUATOR_KV, HINGE_RANGE
 from mjxevo.body.tree import Body
 from mjxevo.config import Physics, Semantics
-from mjxevo.model import custom_xml, mjcf, option_xml
+from mjxevo.model import custom_xml, header_xml, mjcf
 from mjxevo.sim import hinge_trees as ht
 
 PAD_MARGIN = -1.0e3
@@ -245,11 +245,7 @@ def template_mjcf(template: Template, semantics: Semantics, physics: Physics) ->
             body(c, indent + "  ")
         lines.append(f"{indent}</body>")
 
-    lines.append('<mujoco model="template">')
-    lines.append('  <compiler angle="radian" inertiafromgeom="false"/>')
-    lines.append(option_xml(physics))
-    lines.append("  <worldbody>")
-    lines.append('    <geom name="floor" type="plane" size="10 10 1"/>')
+    lines += header_xml("template", physics, "false")
     body(0, "    ")
     lines.append("  </worldbody>")
     if template.num_hinges:
