@@ -116,7 +116,6 @@ def _atomic_write(path: Path, text: str) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from mjxevo.config import load_experiment
-    from mjxevo.evolve.run import Sweep
 
     config = load_experiment(args.config)
     out = args.out if args.out is not None else Path("runs") / f"{config.name}-seed{args.seed}"

@@ -2,7 +2,6 @@
 resume. Most tests use a fake engine (fitness = a known function of the CPG parameters) so that the
 loop's logic is tested without physics; the resume test runs the real smoke config on CPU MuJoCo."""
 
-import dataclasses
 import os
 import signal
 import subprocess
@@ -15,7 +14,7 @@ import pytest
 
 from mjxevo.body import genotype as G
 from mjxevo.brain import brain_layout, extract_params
-from mjxevo.config import experiment_from_mapping, load_experiment
+from mjxevo.config import experiment_from_mapping
 from mjxevo.evolve import population as P
 from mjxevo.evolve.run import Sweep, _engine_key, parse_seeds
 from mjxevo.sim.engine import EngineResult

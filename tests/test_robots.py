@@ -2,7 +2,6 @@
 
 import mujoco
 import numpy as np
-import pytest
 
 from mjxevo.body import develop
 from mjxevo.body import genotype as G

@@ -1,12 +1,9 @@
 """Hinge trees and the template library (issue 3, item 1)."""
 
-import itertools
-
 import numpy as np
 import pytest
 
-from mjxevo.body import ModuleType as T
-from mjxevo.body import build_body, develop
+from mjxevo.body import develop
 from mjxevo.body import genotype as G
 from mjxevo.sim import hinge_trees as ht
 from mjxevo.sim.templates import TemplateLibrary, max_boxes
@@ -78,11 +75,9 @@ def test_tight_templates_hold_typical_bodies(library):
 
 
 def test_library_is_deterministic_and_bounded(library):
-    again = TemplateLibrary.build()
-    assert again == library
+    again = TemplateLibrary.build.__wrapped__()  # a fresh build, bypassing the lru_cache
+    assert again is not library and again == library
     # Programs a run can need: one per (template, bucket, task, duration); both bounded here.
-    from mjxevo.sim.engine import DEFAULT_BUCKETS
-
     assert len(library.templates) <= 128
     assert 0 < library.num_tight < len(library.templates)
 

@@ -92,12 +92,14 @@ class CpgMap:
         return cpg_output(state[: self.num_cpgs], self.output)
 
 
-def cpg_output(x: np.ndarray, output: str) -> np.ndarray:
-    """Joint position targets from the x neurons: clip to [-1, 1] (code) or tanh (paper), SPEC §3.6."""
+def cpg_output(x: np.ndarray, output: str, xp=np) -> np.ndarray:
+    """Joint position targets from the x neurons: clip to [-1, 1] (code) or tanh (paper), SPEC §3.6.
+
+    `xp` is numpy or jax.numpy (the jitted rollout uses the same rule)."""
     if output == "clip":
-        return np.clip(x, -1.0, 1.0)
+        return xp.clip(x, -1.0, 1.0)
     if output == "tanh":
-        return np.tanh(x)
+        return xp.tanh(x)
     raise ValueError(f"unknown CPG output {output!r}; expected 'clip' or 'tanh'")
 
 

@@ -14,10 +14,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from mjxevo.body.tree import Body
-from mjxevo.brain.cpg import cpg_network
 from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, semantics as make_semantics
 from mjxevo.model import mjcf
-from mjxevo.sim.engine import EngineResult, EngineStats
+from mjxevo.sim.engine import EngineResult, EngineStats, check_params
 from mjxevo.sim.timing import episode_schedule
 
 
@@ -50,15 +49,10 @@ class CpuEngine:
 
     def evaluate(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float | None = None) -> EngineResult:
         check_task(task)
-        if len(bodies) != len(params):
-            raise ValueError(f"got {len(bodies)} bodies but {len(params)} parameter batches")
+        params = check_params(bodies, params)
         duration = float(duration if duration is not None else self.semantics.duration(task))
         jobs = []
-        for i, (body, p) in enumerate(zip(bodies, params)):
-            p = np.asarray(p, dtype=np.float64)
-            n = cpg_network(body).num_params
-            if p.ndim != 2 or p.shape[1] != n:
-                raise ValueError(f"body {i}: parameters must have shape (n, {n}), got {p.shape}")
+        for body, p in zip(bodies, params):
             jobs.append((body, p, task, self.semantics, self.physics, duration, mjcf(body, self.semantics, self.physics)))
         t0 = time.perf_counter()
         if self.workers == 1:

@@ -73,6 +73,20 @@ class EngineResult:
     samples: list[np.ndarray]
 
 
+def check_params(bodies: Sequence[Body], params: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Parameter batches as float64 (n_i, P_i) arrays, one per body, or a ValueError naming the body."""
+    if len(bodies) != len(params):
+        raise ValueError(f"got {len(bodies)} bodies but {len(params)} parameter batches")
+    out = []
+    for i, (body, p) in enumerate(zip(bodies, params)):
+        p = np.asarray(p, dtype=np.float64)
+        n = cpg_network(body).num_params
+        if p.ndim != 2 or p.shape[1] != n:
+            raise ValueError(f"body {i}: parameters must have shape (n, {n}), got {p.shape}")
+        out.append(p)
+    return out
+
+
 class Engine:
     def __init__(
         self,
@@ -160,8 +174,7 @@ class Engine:
     ) -> EngineResult:
         """Simulate every (body, parameter row) pair; params[i] has shape (n_i, P_i) for body i."""
         check_task(task)
-        if len(bodies) != len(params):
-            raise ValueError(f"got {len(bodies)} bodies but {len(params)} parameter batches")
+        params = check_params(bodies, params)
         duration = float(duration if duration is not None else self.semantics.duration(task))
         schedule = episode_schedule(duration, self.physics.timestep)
         t0 = time.perf_counter()
@@ -170,10 +183,7 @@ class Engine:
         groups: dict[int, list[tuple[int, int]]] = {}
         mats: dict[tuple[int, int], np.ndarray] = {}
         for i, (body, pl, p) in enumerate(zip(bodies, placements, params)):
-            p = np.asarray(p, dtype=np.float64)
             net = cpg_network(body)
-            if p.ndim != 2 or p.shape[1] != net.num_params:
-                raise ValueError(f"body {i}: parameters must have shape (n, {net.num_params}), got {p.shape}")
             for j, row in enumerate(p):
                 mats[(i, j)] = rk4_map(weight_matrix(net, row))
                 groups.setdefault(pl.template, []).append((i, j))

@@ -8,8 +8,6 @@ CPU runner follows, so both engines step, control and sample at identical step i
 from __future__ import annotations
 
 import dataclasses
-import functools
-from typing import Any
 
 import chex
 import jax
@@ -18,6 +16,7 @@ import numpy as np
 from mujoco import mjx
 
 from mjxevo import tasks
+from mjxevo.brain.cpg import cpg_output
 from mjxevo.config import Semantics, check_task
 from mjxevo.sim.timing import Schedule
 
@@ -79,7 +78,7 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
             d = physics(n, d)
             s = cpg_matrix @ s
             x = s[:H]
-            targets = (jnp.clip(x, -1.0, 1.0) if output == "clip" else jnp.tanh(x)) * dof_mask
+            targets = cpg_output(x, output, xp=jnp) * dof_mask
             if navigation:
                 new_left, new_right = tasks.classify_sides(d.xanchor[dof_joint, 0], xp=jnp)
                 is_left = jnp.where(first, new_left & dof_mask, is_left)
@@ -96,13 +95,10 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
         firsts = jnp.arange(seg.shape[0] - 1) == 0
         carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
         d = physics(seg[-1], carry[0])
-        samples = jnp.concatenate([d0_sample(fields), samples, d.qpos[None, :7]], axis=0)
+        samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
         f = tasks.fitness(task, samples[:, :3], samples[:, 3:7], semantics, xp=jnp)
         ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples))
         return jnp.where(ok, f, -jnp.inf), samples
-
-    def d0_sample(fields):
-        return fields["qpos0"][None, :7]
 
     def rollout(batch: EpisodeBatch) -> tuple[jax.Array, jax.Array]:
         chex.assert_rank(batch.cpg_matrix, 3)
