@@ -74,11 +74,11 @@ def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
             "mean_episode_s_one_core": float(np.mean(per))}
 
 
-def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True):
+def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None):
     from mjxevo.sim.engine import DEFAULT_BUCKETS, Engine
 
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS, library=library,
-                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose)
+                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below)
     t0 = time.perf_counter()
     eng.evaluate(bodies, params, task, duration=duration)
     first = time.perf_counter() - t0
@@ -93,8 +93,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         wall = first - s1["compile_s"]
     s2 = dataclasses.asdict(eng.stats)
     groups = {}
-    for b in bodies:
-        ti = eng.placement(b).template
+    for ti in eng.assign(bodies, [len(p) for p in params]):
         groups[ti] = groups.get(ti, 0) + 1
     return {
         "first_call": {"wall_s": first, **s1},
@@ -103,6 +102,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "steps_per_s": s2["physics_steps"] / wall,
         "episodes_per_s": s2["episodes"] / wall,
         "padded_fraction": s2["padded_episodes"] / s2["episodes"],
+        "merge_below": eng.merge_below,
         "templates_used": len(groups),
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
         "nonfinite": s2["nonfinite"],
@@ -150,6 +150,12 @@ def padding_study(bodies, task, physics, duration, n_bodies, batch, lib):
     return rows
 
 
+def _write(path: Path, result: dict) -> None:
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(path)
+
+
 def card() -> str:
     try:
         return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True, timeout=20).stdout.strip() or "cpu"
@@ -172,6 +178,7 @@ def main() -> None:
     p.add_argument("--padding", type=int, default=0, help="padding study on this many bodies (0: skip)")
     p.add_argument("--padding-batch", type=int, default=2048)
     p.add_argument("--no-engine", action="store_true")
+    p.add_argument("--merge-below", type=int, nargs="*", default=[None], help="engine merge_below values to time, in turn (default: the engine's)")
     p.add_argument("--once", action="store_true", help="one engine call (throughput from its wall time less compile time)")
     p.add_argument("--max-hinges", type=int, default=12, help="template library: most hinges of a template")
     p.add_argument("--slack", type=float, default=0.34, help="template library: hinge slack of the tiered cover")
@@ -208,19 +215,25 @@ def main() -> None:
     }
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
-        result["engine"] = engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once)
-        print("engine:", json.dumps(result["engine"]), flush=True)
+        runs = []
+        for mb in a.merge_below:
+            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb))
+            print("engine:", json.dumps(runs[-1]), flush=True)
+            _write(a.out, {**result, "engine_runs": runs})
+        result["engine_runs"] = runs
+        result["engine"] = max(runs, key=lambda r: r["sim_s_per_s"])
     if a.cpu_episodes:
         result["cpu"] = cpu_baseline(texts, params, a.task, physics, duration, a.cpu_episodes, a.cpu_workers)
         print("cpu:", json.dumps(result["cpu"]), flush=True)
+    _write(a.out, result)
     if a.padding:
         result["padding"] = padding_study(bodies, a.task, physics, duration, a.padding, a.padding_batch, library)
     if "engine" in result and "cpu" in result:
         result["speedup_vs_cpu"] = result["engine"]["sim_s_per_s"] / result["cpu"]["sim_s_per_s"]
-    tmp = Path(str(a.out) + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    tmp.replace(a.out)
+    _write(a.out, result)
     print("\n| measure | value |\n|---|---|")
+    for r in result.get("engine_runs", [])[1:] and result["engine_runs"]:
+        print(f"| engine merge_below={r['merge_below']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
     if "engine" in result:
         e = result["engine"]
         print(f"| engine sim-s/s | {e['sim_s_per_s']:.0f} |\n| engine steps/s | {e['steps_per_s']:.3g} |\n| engine episodes/s | {e['episodes_per_s']:.1f} |")

@@ -6,7 +6,7 @@ import pytest
 from mjxevo.body import develop
 from mjxevo.body import genotype as G
 from mjxevo.sim import hinge_trees as ht
-from mjxevo.sim.templates import TemplateLibrary, max_boxes
+from mjxevo.sim.templates import TemplateLibrary, max_boxes, merge_groups
 
 
 @pytest.fixture(scope="module")
@@ -105,3 +105,20 @@ def test_golden_body_tree(golden):
     tree, order = ht.hinge_tree(golden)
     assert tree == ((), (), ())  # three hinges, all on the root body (one via the back brick)
     assert order[0] == -1 and sorted(order[1:]) == [0, 1, 2]
+
+
+def test_merge_groups_moves_small_groups_into_shared_templates():
+    key = lambda t: (t, 0, t)  # template t is larger than t - 1
+    # bodies 0, 1 fit template 0 or 5; body 2 fits 1 or 5; body 3 fits only 2; body 4 fits 3 or 4
+    fits = [[0, 5], [0, 5], [1, 5], [2], [3, 4]]
+    eps = [30, 30, 30, 30, 30]
+    assert merge_groups(fits, eps, 0, key) == [0, 0, 1, 2, 3]  # off: smallest templates
+    merged = merge_groups(fits, eps, 100, key)
+    assert merged[:3] == [5, 5, 5]  # the groups of 0 and 1 share the unused template 5
+    assert merged[3] == 2 and merged[4] in (3, 4)  # nothing else holds them: left alone
+    # a group at or above the threshold stays; the small one joins it when it can
+    assert merge_groups([[0, 1], [1]], [30, 200], 100, key) == [1, 1]
+    assert merge_groups([[0, 1], [1]], [200, 200], 100, key) == [0, 1]
+    # every body stays in a template that holds it
+    for choice, f in zip(merged, fits):
+        assert choice in f

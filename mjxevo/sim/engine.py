@@ -30,10 +30,11 @@ from mjxevo.brain.cpg import cpg_network, rk4_map, weight_matrix
 from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, semantics as make_semantics
 from mjxevo.model import mjcf
 from mjxevo.sim.rollout import EpisodeBatch, make_rollout
-from mjxevo.sim.templates import Placement, TemplateLibrary, place, template_mjcf
+from mjxevo.sim.templates import Placement, TemplateLibrary, merge_groups, node_boxes, place, template_mjcf
 from mjxevo.sim.timing import episode_schedule
 
 DEFAULT_BUCKETS = (32, 128, 512, 2048, 8192)
+DEFAULT_GPU_MERGE_BELOW = 1024
 
 
 def default_cache_dir() -> Path:
@@ -97,6 +98,7 @@ class Engine:
         cache_dir: str | Path | None | bool = None,
         verbose: bool = False,
         compile_threads: int | None = None,
+        merge_below: int | None = None,
     ):
         self.physics = physics
         self.semantics = semantics if semantics is not None else make_semantics("reference")
@@ -106,11 +108,15 @@ class Engine:
             enable_compilation_cache(None if cache_dir in (None, True) else cache_dir)
         self.verbose = verbose
         self.compile_threads = compile_threads or max(1, (os.cpu_count() or 2) // 2)
+        # Merging small groups into shared templates pays on GPUs (latency-bound at small batches),
+        # not on CPUs (throughput-bound: padding costs in proportion).
+        self.merge_below = merge_below if merge_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_MERGE_BELOW)
         self.stats = EngineStats()
         self._c_models: dict[int, mujoco.MjModel] = {}
         self._mjx_models: dict[int, mjx.Model] = {}
         self._programs: dict[tuple, object] = {}
-        self._placements: dict[str, Placement] = {}
+        self._placements: dict[tuple[str, int | None], Placement] = {}
+        self._fits: dict[str, list[int]] = {}
 
     # --- templates and placement -----------------------------------------------------------------
     def template_model(self, index: int) -> mujoco.MjModel:
@@ -124,11 +130,28 @@ class Engine:
             self._mjx_models[index] = mjx.put_model(self.template_model(index))
         return self._mjx_models[index]
 
-    def placement(self, body: Body) -> Placement:
-        key = mjcf(body, self.semantics, self.physics)
+    def placement(self, body: Body, template: int | None = None) -> Placement:
+        """The body in template `template` (default: the smallest that holds it)."""
+        xml = mjcf(body, self.semantics, self.physics)
+        if template is None:
+            template = self.fitting(body, xml)[0]
+        key = (xml, template)
         if key not in self._placements:
-            self._placements[key] = place(body, self.library, _LazyModels(self), self.semantics, self.physics, xml=key)
+            self._placements[key] = place(body, self.library, _LazyModels(self), self.semantics, self.physics, xml=xml, template=template)
         return self._placements[key]
+
+    def fitting(self, body: Body, xml: str | None = None) -> list[int]:
+        """Templates that hold the body, smallest first."""
+        xml = xml if xml is not None else mjcf(body, self.semantics, self.physics)
+        if xml not in self._fits:
+            tree, _, boxes = node_boxes(body)
+            self._fits[xml] = self.library.fitting(tree, boxes)
+        return self._fits[xml]
+
+    def assign(self, bodies: Sequence[Body], episodes: Sequence[int]) -> list[int]:
+        """Template per body for one call (`templates.merge_groups` with this engine's `merge_below`)."""
+        fits = [self.fitting(b) for b in bodies]
+        return merge_groups(fits, episodes, self.merge_below, self.library.size_key)
 
     # --- programs ---------------------------------------------------------------------------------
     def _compile_missing(self, examples: dict[tuple, EpisodeBatch]) -> None:
@@ -171,14 +194,17 @@ class Engine:
         params: Sequence[np.ndarray],
         task: str,
         duration: float | None = None,
+        templates: Sequence[int] | None = None,
     ) -> EngineResult:
-        """Simulate every (body, parameter row) pair; params[i] has shape (n_i, P_i) for body i."""
+        """Simulate every (body, parameter row) pair; params[i] has shape (n_i, P_i) for body i.
+        `templates` pins each body's template (default: `assign`)."""
         check_task(task)
         params = check_params(bodies, params)
         duration = float(duration if duration is not None else self.semantics.duration(task))
         schedule = episode_schedule(duration, self.physics.timestep)
         t0 = time.perf_counter()
-        placements = [self.placement(b) for b in bodies]
+        choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params])
+        placements = [self.placement(b, t) for b, t in zip(bodies, choice)]
         self.stats.place_s += time.perf_counter() - t0
         groups: dict[int, list[tuple[int, int]]] = {}
         mats: dict[tuple[int, int], np.ndarray] = {}

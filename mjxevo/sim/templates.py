@@ -175,18 +175,70 @@ class TemplateLibrary:
     def index(self, tree: ht.Tree, boxes: Sequence[int] | None = None) -> int:
         """The smallest template (fewest hinges, then geoms) that contains the tree and, given the
         boxes per pre-order node, has the geom slots for them."""
-        best = None
-        for i, tpl in enumerate(self.templates):
-            if (boxes is None and ht.embeds(tree, tpl.tree)) or (boxes is not None and _fits(tree, boxes, tpl)):
-                key = (tpl.num_hinges, tpl.num_geoms, i)
-                best = key if best is None or key < best else best
-        if best is None:
+        return self.fitting(tree, boxes)[0]
+
+    def fitting(self, tree: ht.Tree, boxes: Sequence[int] | None = None) -> list[int]:
+        """Every template that holds the tree (and the boxes), smallest first (see `index`)."""
+        keys = [
+            (tpl.num_hinges, tpl.num_geoms, i)
+            for i, tpl in enumerate(self.templates)
+            if (boxes is None and ht.embeds(tree, tpl.tree)) or (boxes is not None and _fits(tree, boxes, tpl))
+        ]
+        if not keys:
             raise ValueError(f"no template holds this body (hinge tree of {ht.num_hinges(tree)} hinges, boxes {list(boxes or [])})")
-        return best[2]
+        return [i for *_, i in sorted(keys)]
+
+    def size_key(self, i: int) -> tuple[int, int, int]:
+        tpl = self.templates[i]
+        return tpl.num_hinges, tpl.num_geoms, i
 
     def index_of(self, body: Body) -> int:
         tree, _, boxes = node_boxes(body)
         return self.index(tree, boxes)
+
+
+def merge_groups(fits: Sequence[Sequence[int]], episodes: Sequence[int], merge_below: int, size_key) -> list[int]:
+    """Template per body such that few templates are used when groups are small.
+
+    Every body starts in its smallest template (`fits[i][0]`; `fits[i]` lists the templates holding
+    body i, smallest first). While some group has fewer than `merge_below` episodes, the smallest such
+    group moves whole into the smallest template already in use that holds all its bodies, or else
+    into the unused template that also takes the most episodes of other small groups. On a GPU a group
+    is one sequential chain of physics steps, so at small batch sizes fewer, larger groups finish
+    sooner despite the padding; `merge_below=0` keeps every body in its smallest template.
+    """
+    choice = [f[0] for f in fits]
+    holds = [set(f) for f in fits]
+    final: set[int] = set()
+    while True:
+        groups: dict[int, list[int]] = {}
+        for i, t in enumerate(choice):
+            groups.setdefault(t, []).append(i)
+        size = {t: sum(episodes[i] for i in m) for t, m in groups.items()}
+        small = sorted((size[t], size_key(t)) for t in groups if size[t] < merge_below and t not in final)
+        if not small:
+            return choice
+        g = small[0][1][2]
+        common = set.intersection(*(holds[i] for i in groups[g])) - {g}
+        used = sorted((size_key(t) for t in common if t in groups))
+        if used:
+            for i in groups[g]:
+                choice[i] = used[0][2]
+            continue
+        best = None
+        for t in common:
+            absorbed = [o for o in groups if o != g and size[o] < merge_below and all(t in holds[i] for i in groups[o])]
+            gain = sum(size[o] for o in absorbed)
+            key = (-gain, size_key(t))
+            if gain and (best is None or key < best[0]):
+                best = (key, t, absorbed)
+        if best is None:
+            final.add(g)
+            continue
+        _, t, absorbed = best
+        for o in [g, *absorbed]:
+            for i in groups[o]:
+                choice[i] = t
 
 
 def _sample_boxes(n: int, seed: int) -> list[tuple[ht.Tree, list[int]]]:
@@ -294,11 +346,14 @@ def place(
     semantics: Semantics,
     physics: Physics,
     xml: str | None = None,
+    template: int | None = None,
 ) -> Placement:
-    """Scatter the body's exact compiled model (from `xml`, default its MJCF) into the smallest
-    template containing it; `template_model[i]` is template i compiled by C MuJoCo."""
+    """Scatter the body's exact compiled model (from `xml`, default its MJCF) into template `template`
+    (default: the smallest containing it); `template_model[i]` is template i compiled by C MuJoCo."""
     tree, order, boxes = node_boxes(body)
-    ti = library.index(tree, boxes)
+    ti = library.index(tree, boxes) if template is None else template
+    if template is not None and not _fits(tree, boxes, library.templates[ti]):
+        raise ValueError(f"template {ti} does not hold this body (hinge tree of {ht.num_hinges(tree)} hinges, boxes {boxes})")
     tpl = library.templates[ti]
     tm = template_model[ti]
     em = mujoco.MjModel.from_xml_string(xml if xml is not None else mjcf(body, semantics, physics))
