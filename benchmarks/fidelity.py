@@ -64,7 +64,10 @@ def run(args: argparse.Namespace) -> None:
     else:
         from mjxevo.sim.engine import Engine
 
-        engine = Engine(physics=physics, semantics=semantics("reference"))
+        from mjxevo.sim.templates import TemplateLibrary
+
+        engine = Engine(physics=physics, semantics=semantics("reference"), merge_below=args.merge_below, buckets=tuple(args.buckets),
+                        library=TemplateLibrary.build(args.max_hinges, args.slack), verbose=True)
         bodies = [develop(G.deserialize(t)) for t, _ in pairs]
         res = engine.evaluate(bodies, [p[None, :] for _, p in pairs], args.task, duration=args.duration)
         fitness = [float(f[0]) for f in res.fitness]
@@ -79,6 +82,7 @@ def run(args: argparse.Namespace) -> None:
         "pairs": args.pairs,
         "seed": args.seed,
         "duration": args.duration or semantics("reference").duration(args.task),
+        "library": [args.max_hinges, args.slack] if args.engine == "mjx" else None,
         "fitness": fitness,
         "wall_s": wall,
         "mujoco": mujoco.__version__,
@@ -125,6 +129,10 @@ def main() -> None:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--duration", type=float, default=None)
     r.add_argument("--workers", type=int, default=None)
+    r.add_argument("--max-hinges", type=int, default=12, help="mjx: template library, most hinges of a template")
+    r.add_argument("--slack", type=float, default=0.34, help="mjx: template library, hinge slack")
+    r.add_argument("--merge-below", type=int, default=None, help="mjx: engine merge_below (default: the engine's)")
+    r.add_argument("--buckets", type=int, nargs="+", default=[32, 128, 256, 512, 2048], help="mjx: engine batch buckets")
     r.add_argument("--out", type=Path, required=True)
     r.set_defaults(func=run)
     c = sub.add_parser("compare")
