@@ -180,8 +180,8 @@ def main() -> None:
     p.add_argument("--no-engine", action="store_true")
     p.add_argument("--merge-below", type=int, nargs="*", default=[None], help="engine merge_below values to time, in turn (default: the engine's)")
     p.add_argument("--once", action="store_true", help="one engine call (throughput from its wall time less compile time)")
-    p.add_argument("--max-hinges", type=int, default=12, help="template library: most hinges of a template")
-    p.add_argument("--slack", type=float, default=0.34, help="template library: hinge slack of the tiered cover")
+    p.add_argument("--max-hinges", type=int, default=None, help="template library: most hinges of a template (default: the engine's for the backend)")
+    p.add_argument("--slack", type=float, default=None, help="template library: hinge slack of the tiered cover")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     import jax
@@ -191,9 +191,10 @@ def main() -> None:
     duration = a.duration or semantics("reference").duration(a.task)
     t0 = time.perf_counter()
     bodies, texts, params = workload(a.runs * a.bodies, a.candidates, a.seed)
+    from mjxevo.sim.engine import default_library
     from mjxevo.sim.templates import TemplateLibrary
 
-    library = TemplateLibrary.build(a.max_hinges, a.slack)
+    library = TemplateLibrary.build(a.max_hinges, a.slack if a.slack is not None else 0.34) if a.max_hinges else default_library()
     result = {
         "command": " ".join(sys.argv),
         "card": card(),
@@ -203,7 +204,7 @@ def main() -> None:
         "host_cpus": os.cpu_count(),
         "python": platform.python_version(),
         "physics_preset": a.physics,
-        "library": {"max_hinges": a.max_hinges, "slack": a.slack, "templates": len(library.templates), "tight": library.num_tight},
+        "library": {"max_hinges": library.max_hinges, "slack": library.slack, "templates": len(library.templates), "tight": library.num_tight},
         "physics": dataclasses.asdict(physics),
         "task": a.task,
         "duration": duration,

@@ -122,3 +122,24 @@ def test_merge_groups_moves_small_groups_into_shared_templates():
     # every body stays in a template that holds it
     for choice, f in zip(merged, fits):
         assert choice in f
+
+
+def test_gpu_library_holds_every_tree_in_few_templates():
+    from mjxevo.sim.engine import GPU_LIBRARY
+    from mjxevo.sim.templates import node_boxes
+
+    lib = TemplateLibrary.build(*GPU_LIBRARY)
+    assert len(lib.templates) <= 16  # every program a GPU run can need, per bucket, task and duration
+    for t in ht.enumerate_hinge_trees():
+        worst = max_boxes(t)
+        tpl = lib.templates[lib.index(t, worst)]
+        assert all(tpl.geom_slots[v] >= worst[u] for u, v in enumerate(ht.embedding(t, tpl.tree)))
+    # one generation of drifted bodies, merged as the GPU engine does, shares very few programs
+    rng = np.random.default_rng(7)
+    db = G.innovation_database()
+    fits = []
+    while len(fits) < 25:
+        body = develop(G.random_drifted_genome(rng, db, 20))
+        if body.num_hinges:
+            fits.append(lib.fitting(*node_boxes(body)[::2]))
+    assert len(set(merge_groups(fits, [30] * 25, 1024, lib.size_key))) <= 3

@@ -35,6 +35,17 @@ from mjxevo.sim.timing import episode_schedule
 
 DEFAULT_BUCKETS = (32, 128, 512, 2048, 8192)
 DEFAULT_GPU_MERGE_BELOW = 1024
+# (max_hinges, slack) of the default template library per backend. A GPU compiles each program in
+# ~15 s and runs small groups latency-bound, so it wants few, large templates (12 in all; one
+# generation of 25 drifted bodies needs 1-3 programs); a CPU is throughput-bound and pays padding in
+# full, so it gets many tight ones (93; 13-14 programs per generation).
+GPU_LIBRARY = (20, 10.0)
+CPU_LIBRARY = (12, 0.34)
+
+
+def default_library() -> TemplateLibrary:
+    """The template library for the default JAX backend (`GPU_LIBRARY` or `CPU_LIBRARY`)."""
+    return TemplateLibrary.build(*(CPU_LIBRARY if jax.default_backend() == "cpu" else GPU_LIBRARY))
 
 
 def default_cache_dir() -> Path:
@@ -102,7 +113,7 @@ class Engine:
     ):
         self.physics = physics
         self.semantics = semantics if semantics is not None else make_semantics("reference")
-        self.library = library if library is not None else TemplateLibrary.build()
+        self.library = library if library is not None else default_library()
         self.buckets = tuple(sorted(buckets))
         if cache_dir is not False:
             enable_compilation_cache(None if cache_dir in (None, True) else cache_dir)
