@@ -114,6 +114,19 @@ def test_batch_composition_does_not_change_results(engine, golden):
     assert not np.array_equal(mixed.fitness[0][:3], mixed.fitness[1])
 
 
+def test_robot_moves_alike_in_any_template_that_holds_it(engine, golden):
+    """What group merging relies on: a larger template changes a robot's result only by float32 noise."""
+    fits = engine.fitting(golden)
+    assert len(fits) > 1
+    big = fits[-1]
+    assert engine.library.size_key(big) > engine.library.size_key(fits[0])
+    p = np.random.default_rng(5).normal(size=(3, cpg_network(golden).num_params))
+    small = engine.evaluate([golden], [p], "rotation", duration=1.0)
+    large = engine.evaluate([golden], [p], "rotation", duration=1.0, templates=[big])
+    np.testing.assert_allclose(large.samples[0], small.samples[0], atol=2e-4)
+    np.testing.assert_allclose(large.fitness[0], small.fitness[0], atol=1e-3)
+
+
 def test_engine_matches_cpu_runner_schedule_and_fitness(engine, golden):
     p = np.random.default_rng(1).normal(size=(2, cpg_network(golden).num_params))
     for task in ("rotation", "navigation"):
