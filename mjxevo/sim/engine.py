@@ -174,7 +174,12 @@ class Engine:
         def build(key: tuple) -> tuple[tuple, object, float]:
             ti, bucket, task, duration = key
             schedule = episode_schedule(duration, self.physics.timestep)
-            fn = make_rollout(self._mjx_model(ti), schedule, task, self.semantics, self.library.templates[ti].num_hinges)
+            # On CPU, episodes run one after another inside the program: vmapped, MJX's batched
+            # Cholesky factorisations (jaxlib 0.10 LAPACK kernels) split themselves over XLA's
+            # intra-op pool and, when several run at once, wait on each other forever (0 % CPU).
+            # Sequential costs ~14 % on 2 cores (batch 32); GPUs keep vmap.
+            fn = make_rollout(self._mjx_model(ti), schedule, task, self.semantics, self.library.templates[ti].num_hinges,
+                              sequential=jax.default_backend() == "cpu")
             t0 = time.perf_counter()
             compiled = jax.jit(fn).lower(examples[key]).compile()
             return key, compiled, time.perf_counter() - t0

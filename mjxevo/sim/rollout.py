@@ -55,8 +55,9 @@ def segments(schedule: Schedule) -> np.ndarray:
     return np.diff(s).astype(np.int32)
 
 
-def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: Semantics, num_hinges: int):
-    """A function EpisodeBatch -> (fitness (E,), samples (E, S, 7)), to be jitted."""
+def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: Semantics, num_hinges: int, sequential: bool = False):
+    """A function EpisodeBatch -> (fitness (E,), samples (E, S, 7)), to be jitted. `sequential` maps
+    over episodes one at a time (`lax.map`) instead of vmapping them: see `Engine` for why on CPU."""
     check_task(task)
     seg = jnp.asarray(segments(schedule))
     navigation = task == "navigation"
@@ -103,8 +104,9 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
     def rollout(batch: EpisodeBatch) -> tuple[jax.Array, jax.Array]:
         chex.assert_rank(batch.cpg_matrix, 3)
         chex.assert_shape(batch.cpg_state, (batch.cpg_matrix.shape[0], 2 * H))
-        return jax.vmap(episode)(
-            batch.fields, batch.cpg_matrix, batch.cpg_state, batch.dof_actuator, batch.dof_joint, batch.dof_mask
-        )
+        args = (batch.fields, batch.cpg_matrix, batch.cpg_state, batch.dof_actuator, batch.dof_joint, batch.dof_mask)
+        if sequential:
+            return jax.lax.map(lambda a: episode(*a), args)
+        return jax.vmap(episode)(*args)
 
     return rollout
