@@ -155,3 +155,9 @@ def test_engine_rejects_bad_input(engine, golden):
         engine.evaluate([golden], [np.zeros((2, 3))], "rotation", duration=1.0)
     with pytest.raises(Exception, match="unknown task"):
         engine.evaluate([golden], [np.zeros((2, 4))], "swim", duration=1.0)
+    n = cpg_network(golden).num_params
+    with pytest.raises(ValueError, match="1 bodies but 2 templates"):
+        engine.evaluate([golden], [np.zeros((1, n))], "rotation", duration=1.0, templates=[0, 1])
+    small = next(i for i, t in enumerate(engine.library.templates) if t.num_hinges < golden.num_hinges)
+    with pytest.raises(ValueError, match="does not hold this body"):
+        engine.evaluate([golden], [np.zeros((1, n))], "rotation", duration=1.0, templates=[small])

@@ -3,8 +3,9 @@
     engine = Engine(physics=fast_physics("rotation"), semantics=semantics("reference"))
     result = engine.evaluate(bodies, params, task="rotation")   # params[i]: (n_i, P_i) CPG vectors
 
-Bodies are grouped by template (`templates.TemplateLibrary`); each group's episodes are padded to a
-bucket size so shapes repeat, and run as one jitted, vmapped rollout. Compiled programs are keyed by
+Bodies are grouped by template (`templates.TemplateLibrary`; on GPUs small groups are merged into
+shared larger templates, `templates.merge_groups`); each group's episodes are padded to a bucket size
+so shapes repeat, and run as one jitted, vmapped rollout. Compiled programs are keyed by
 (template, bucket, task, duration) and kept for the engine's lifetime; JAX's persistent compilation
 cache (on by default, in a user cache directory) makes later processes start warm. Compile time is
 measured separately from run time (`EngineStats`).
@@ -126,7 +127,7 @@ class Engine:
         self._c_models: dict[int, mujoco.MjModel] = {}
         self._mjx_models: dict[int, mjx.Model] = {}
         self._programs: dict[tuple, object] = {}
-        self._placements: dict[tuple[str, int | None], Placement] = {}
+        self._placements: dict[tuple[str, int], Placement] = {}
         self._fits: dict[str, list[int]] = {}
 
     # --- templates and placement -----------------------------------------------------------------
@@ -219,6 +220,8 @@ class Engine:
         duration = float(duration if duration is not None else self.semantics.duration(task))
         schedule = episode_schedule(duration, self.physics.timestep)
         t0 = time.perf_counter()
+        if templates is not None and len(templates) != len(bodies):
+            raise ValueError(f"got {len(bodies)} bodies but {len(templates)} templates")
         choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params])
         placements = [self.placement(b, t) for b, t in zip(bodies, choice)]
         self.stats.place_s += time.perf_counter() - t0
