@@ -233,7 +233,8 @@ def main() -> None:
         result["speedup_vs_cpu"] = result["engine"]["sim_s_per_s"] / result["cpu"]["sim_s_per_s"]
     _write(a.out, result)
     print("\n| measure | value |\n|---|---|")
-    for r in result.get("engine_runs", [])[1:] and result["engine_runs"]:
+    runs = result.get("engine_runs", [])
+    for r in runs if len(runs) > 1 else []:
         print(f"| engine merge_below={r['merge_below']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
     if "engine" in result:
         e = result["engine"]

@@ -142,9 +142,10 @@ class Engine:
             self._mjx_models[index] = mjx.put_model(self.template_model(index))
         return self._mjx_models[index]
 
-    def placement(self, body: Body, template: int | None = None) -> Placement:
-        """The body in template `template` (default: the smallest that holds it)."""
-        xml = mjcf(body, self.semantics, self.physics)
+    def placement(self, body: Body, template: int | None = None, xml: str | None = None) -> Placement:
+        """The body (whose MJCF is `xml`, if already built) in template `template` (default: the
+        smallest that holds it)."""
+        xml = xml if xml is not None else mjcf(body, self.semantics, self.physics)
         if template is None:
             template = self.fitting(body, xml)[0]
         key = (xml, template)
@@ -160,9 +161,9 @@ class Engine:
             self._fits[xml] = self.library.fitting(tree, boxes)
         return self._fits[xml]
 
-    def assign(self, bodies: Sequence[Body], episodes: Sequence[int]) -> list[int]:
+    def assign(self, bodies: Sequence[Body], episodes: Sequence[int], xmls: Sequence[str] | None = None) -> list[int]:
         """Template per body for one call (`templates.merge_groups` with this engine's `merge_below`)."""
-        fits = [self.fitting(b) for b in bodies]
+        fits = [self.fitting(b, x) for b, x in zip(bodies, xmls if xmls is not None else [None] * len(bodies))]
         return merge_groups(fits, episodes, self.merge_below, self.library.size_key)
 
     # --- programs ---------------------------------------------------------------------------------
@@ -222,8 +223,9 @@ class Engine:
         t0 = time.perf_counter()
         if templates is not None and len(templates) != len(bodies):
             raise ValueError(f"got {len(bodies)} bodies but {len(templates)} templates")
-        choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params])
-        placements = [self.placement(b, t) for b, t in zip(bodies, choice)]
+        xmls = [mjcf(b, self.semantics, self.physics) for b in bodies]
+        choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params], xmls)
+        placements = [self.placement(b, t, x) for b, t, x in zip(bodies, choice, xmls)]
         self.stats.place_s += time.perf_counter() - t0
         groups: dict[int, list[tuple[int, int]]] = {}
         mats: dict[tuple[int, int], np.ndarray] = {}

@@ -180,7 +180,7 @@ class TemplateLibrary:
     def fitting(self, tree: ht.Tree, boxes: Sequence[int] | None = None) -> list[int]:
         """Every template that holds the tree (and the boxes), smallest first (see `index`)."""
         keys = [
-            (tpl.num_hinges, tpl.num_geoms, i)
+            self.size_key(i)
             for i, tpl in enumerate(self.templates)
             if (boxes is None and ht.embeds(tree, tpl.tree)) or (boxes is not None and _fits(tree, boxes, tpl))
         ]
@@ -189,6 +189,7 @@ class TemplateLibrary:
         return [i for *_, i in sorted(keys)]
 
     def size_key(self, i: int) -> tuple[int, int, int]:
+        """Order of template size: hinges, then geoms, then index."""
         tpl = self.templates[i]
         return tpl.num_hinges, tpl.num_geoms, i
 
