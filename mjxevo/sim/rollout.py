@@ -59,7 +59,9 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
     """A function EpisodeBatch -> (fitness (E,), samples (E, S, 7)), to be jitted. `sequential` maps
     over episodes one at a time (`lax.map`) instead of vmapping them: see `Engine` for why on CPU."""
     check_task(task)
-    seg = jnp.asarray(segments(schedule))
+    seg_np = segments(schedule)
+    seg = jnp.asarray(seg_np)
+    lo, hi = (int(seg_np[:-1].min()), int(seg_np[:-1].max())) if seg_np.shape[0] > 1 else (0, 0)
     navigation = task == "navigation"
     output = semantics.cpg_output
     rule = semantics.target_reached
@@ -71,7 +73,18 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
         d = data0.replace(qpos=fields["qpos0"])
 
         def physics(n, d):
-            return jax.lax.fori_loop(0, n, lambda _, d: mjx.step(m, d), d)
+            # Known trip counts: a loop with a traced bound becomes a while loop that, on a GPU, copies
+            # its predicate to the host every step. Ticks differ by a step or two (float64 schedule), so
+            # the last `hi - lo` steps are always computed and kept only where the tick has them.
+            d = jax.lax.fori_loop(0, lo, lambda _, d: mjx.step(m, d), d)
+            if hi == lo:
+                return d
+
+            def extra(j, d):
+                keep = j < n - lo
+                return jax.tree.map(lambda new, old: jnp.where(keep, new, old), mjx.step(m, d), d)
+
+            return jax.lax.fori_loop(0, hi - lo, extra, d)
 
         def tick(carry, inp):
             d, s, last_xy, target, is_left, is_right = carry
@@ -95,7 +108,8 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
         carry = (d, cpg_state, d.qpos[:2], jnp.int32(0), no, no)
         firsts = jnp.arange(seg.shape[0] - 1) == 0
         carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
-        d = physics(seg[-1], carry[0])
+        last = int(seg_np[-1])
+        d = jax.lax.fori_loop(0, last, lambda _, d: mjx.step(m, d), carry[0])
         samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
         f = tasks.fitness(task, samples[:, :3], samples[:, 3:7], semantics, xp=jnp)
         ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples))
