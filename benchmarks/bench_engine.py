@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import multiprocessing
 import os
@@ -80,7 +81,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS, library=library,
                  cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below)
     t0 = time.perf_counter()
-    eng.evaluate(bodies, params, task, duration=duration)
+    res = eng.evaluate(bodies, params, task, duration=duration)
     first = time.perf_counter() - t0
     s1 = dataclasses.asdict(eng.stats)
     if repeat:  # second call: warm programs, pure run time
@@ -89,7 +90,6 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         res = eng.evaluate(bodies, params, task, duration=duration)
         wall = time.perf_counter() - t0
     else:  # one call: its wall time less compilation
-        res = None
         wall = first - s1["compile_s"]
     s2 = dataclasses.asdict(eng.stats)
     groups = {}
@@ -106,7 +106,9 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "templates_used": len(groups),
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
         "nonfinite": s2["nonfinite"],
-        "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])) if res is not None else None,
+        "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])),
+        # equal digests across processes = run-to-run deterministic on this backend
+        "fitness_sha256": hashlib.sha256(np.concatenate([np.asarray(f, np.float64) for f in res.fitness]).tobytes()).hexdigest(),
     }
 
 
