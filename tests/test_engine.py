@@ -221,3 +221,23 @@ def test_engine_rejects_bad_input(engine, golden):
     small = next(i for i, t in enumerate(engine.library.templates) if t.num_hinges < golden.num_hinges)
     with pytest.raises(ValueError, match="does not hold this body"):
         engine.evaluate([golden], [np.zeros((1, n))], "rotation", duration=1.0, templates=[small])
+
+
+def test_advance_steps_exactly_n_times_with_known_trip_counts():
+    # The rollout's tick loop: lo fixed steps, then hi - lo masked ones (a traced bound would make a
+    # host-synchronised while loop on GPUs). Counting steps shows each tick gets exactly its n.
+    from mjxevo.sim.rollout import advance, segments
+    from mjxevo.sim.timing import episode_schedule
+
+    seg = segments(episode_schedule(30.0, 0.004))[:-1]
+    lo, hi = int(seg.min()), int(seg.max())
+    assert (lo, hi) == (49, 51)  # float64 time accumulation: 49-51 steps per 0.2 s tick
+    step = lambda x: {"count": x["count"] + 1, "t": x["t"] + 0.004}  # noqa: E731
+    run = jax.jit(lambda n: advance(step, {"count": jnp.int32(0), "t": jnp.float32(0)}, n, lo, hi))
+    for n in (49, 50, 51):
+        out = run(jnp.int32(n))
+        assert int(out["count"]) == n
+        np.testing.assert_allclose(float(out["t"]), 0.004 * n, rtol=1e-6)
+    jaxpr = jax.make_jaxpr(lambda n: advance(step, {"count": jnp.int32(0), "t": jnp.float32(0)}, n, lo, hi))(jnp.int32(50))
+    prims = [e.primitive.name for e in jaxpr.jaxpr.eqns]
+    assert prims.count("scan") == 2 and "while" not in prims  # fixed-length loops only, none bounded by n

@@ -55,6 +55,24 @@ def segments(schedule: Schedule) -> np.ndarray:
     return np.diff(s).astype(np.int32)
 
 
+def advance(step, state, n, lo: int, hi: int):
+    """Apply `step` n times, lo <= n <= hi, with known trip counts only.
+
+    A loop with a traced bound becomes a while loop that, on a GPU, copies its predicate to the host
+    every step. Ticks differ by a step or two (float64 schedule), so the last `hi - lo` steps are always
+    computed and kept only where the tick has them.
+    """
+    state = jax.lax.fori_loop(0, lo, lambda _, x: step(x), state)
+    if hi == lo:
+        return state
+
+    def extra(j, x):
+        keep = j < n - lo
+        return jax.tree.map(lambda new, old: jnp.where(keep, new, old), step(x), x)
+
+    return jax.lax.fori_loop(0, hi - lo, extra, state)
+
+
 def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: Semantics, num_hinges: int, sequential: bool = False):
     """A function EpisodeBatch -> (fitness (E,), samples (E, S, 7)), to be jitted. `sequential` maps
     over episodes one at a time (`lax.map`) instead of vmapping them: see `Engine` for why on CPU."""
@@ -73,18 +91,7 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
         d = data0.replace(qpos=fields["qpos0"])
 
         def physics(n, d):
-            # Known trip counts: a loop with a traced bound becomes a while loop that, on a GPU, copies
-            # its predicate to the host every step. Ticks differ by a step or two (float64 schedule), so
-            # the last `hi - lo` steps are always computed and kept only where the tick has them.
-            d = jax.lax.fori_loop(0, lo, lambda _, d: mjx.step(m, d), d)
-            if hi == lo:
-                return d
-
-            def extra(j, d):
-                keep = j < n - lo
-                return jax.tree.map(lambda new, old: jnp.where(keep, new, old), mjx.step(m, d), d)
-
-            return jax.lax.fori_loop(0, hi - lo, extra, d)
+            return advance(lambda d: mjx.step(m, d), d, n, lo, hi)
 
         def tick(carry, inp):
             d, s, last_xy, target, is_left, is_right = carry
