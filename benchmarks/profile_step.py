@@ -1,12 +1,13 @@
 """Where a GPU physics step spends its time: a JAX profiler trace of the engine, GPU kernel time summed by
 MJX pipeline stage, and how busy the GPU is (kernel time over wall time).
 
-    python benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 --out prof/
+    python benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 --out prof.json
 
 MJX names only some stages (`fwd_position`, `solve`, ...); the finer ones (kinematics, collision,
 make_constraint, ...) get a `jax.named_scope` here, in this process only, so that each kernel's XLA op
 path names the stage that emitted it. The profiler runs XLA without command buffers, so kernel launch
-costs show as they are. Writes `<out>/profile.json` (summary) and keeps the Perfetto trace.
+costs show as they are. Writes the summary to `--out` and the Perfetto traces next to it
+(`<out stem>_traces/`).
 """
 
 from __future__ import annotations
@@ -129,7 +130,7 @@ def main() -> None:
     from mjxevo.sim.engine import Engine
     from mjxevo.sim.templates import TemplateLibrary
 
-    a.out.mkdir(parents=True, exist_ok=True)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
     physics = fast_physics(a.task) if a.physics == "fast" else PHYSICS_PRESETS[a.physics]
     bodies, _, _ = workload(a.body + 1, 1, 0)
     body = bodies[a.body]
@@ -148,7 +149,7 @@ def main() -> None:
         eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])
         plain = time.perf_counter() - t0
         steps0 = eng.stats.physics_steps
-        tdir = a.out / f"trace_{b}"
+        tdir = a.out.parent / f"{a.out.stem}_traces" / f"batch_{b}"
         with jax.profiler.trace(str(tdir), create_perfetto_trace=True):
             t0 = time.perf_counter()
             eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])
@@ -158,7 +159,7 @@ def main() -> None:
                "wall_s_profiled": wall, **summarize(tdir, wall, steps)}
         result["rows"].append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "top_kernels_us"}), flush=True)
-        _write(a.out / "profile.json", result)
+        _write(a.out, result)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,36 @@
+#!/bin/bash
+# The GPU measurements of issues 3 and 4, in priority order, for a device call whose time is scarce:
+# every step writes its JSON and log under $OUT as it goes, so a call cut short keeps what finished.
+#
+#   bash benchmarks/gpu_suite.sh                      # all steps
+#   STEPS="gen_cold gen_warm padding" bash benchmarks/gpu_suite.sh
+#
+# Needs OUT (a folder). gen_warm times the second process on the cache that gen_cold filled
+# (MJXEVO_CACHE_DIR, or the user cache). Approximate wall times on an H100 are in brackets.
+set -u
+: "${OUT:?set OUT to the results folder}"
+mkdir -p "$OUT"
+STEPS=${STEPS:-"gen_cold gen_warm padding reference sweep8 sweep8_tight profile evolution"}
+nvidia-smi --query-gpu=name,driver_version --format=csv > "$OUT/smi.txt" 2>&1
+GEN="benchmarks/bench_engine.py --physics fast --task rotation --runs 1 --once"
+run() {
+    local name=$1; shift
+    echo "== $name $(date +%T)"
+    python3 "$@" --out "$OUT/$name.json" > "$OUT/$name.log" 2>&1
+    grep -v "^W[0-9]\{4\} \|Failed to import" "$OUT/$name.log" | tail -4
+}
+for s in $STEPS; do
+    case $s in
+        gen_cold) run gen_cold $GEN --cpu-episodes 64 ;;  # one generation, cold caches [~100 s]
+        gen_warm) run gen_warm $GEN ;;  # the same in a new process: warm trace + XLA caches [~45 s]
+        padding) run padding benchmarks/bench_engine.py --no-engine --padding 2 --padding-batch 1024 --duration 2 ;;  # [~100 s]
+        reference) run reference benchmarks/bench_engine.py --physics reference --bodies 4 --duration 0.6 --once --cpu-episodes 32 ;;  # [~150 s]
+        sweep8) run sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --cpu-episodes 256 ;;  # [~130 s]
+        sweep8_tight) run sweep8_tight benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --max-hinges 12 --slack 0.34 --merge-below 4096 ;;  # [~150 s]
+        profile) run profile benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 256 ;;  # [~60 s]
+        evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]
+        *) echo "unknown step $s" >&2; exit 2 ;;
+    esac
+done
+find "$OUT" -name "*.xplane.pb" -delete  # profiler raw data; the Perfetto trace and summary stay
+echo "== end $(date +%T)"
