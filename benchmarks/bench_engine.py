@@ -215,6 +215,8 @@ def main() -> None:
         "candidates": a.candidates,
         "episodes": len(bodies) * a.candidates,
         "workload_build_s": time.perf_counter() - t0,
+        # the bodies' genome texts: equal digests = the same workload on another machine
+        "workload_sha256": hashlib.sha256("\n".join(texts).encode()).hexdigest(),
     }
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
