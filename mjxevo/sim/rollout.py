@@ -90,13 +90,13 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
         m = template.tree_replace(fields)
         d = data0.replace(qpos=fields["qpos0"])
 
-        def physics(n, d):
-            return advance(lambda d: mjx.step(m, d), d, n, lo, hi)
+        def step(d):
+            return mjx.step(m, d)
 
         def tick(carry, inp):
             d, s, last_xy, target, is_left, is_right = carry
             n, first = inp
-            d = physics(n, d)
+            d = advance(step, d, n, lo, hi)
             s = cpg_matrix @ s
             x = s[:H]
             targets = cpg_output(x, output, xp=jnp) * dof_mask
@@ -116,7 +116,7 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
         firsts = jnp.arange(seg.shape[0] - 1) == 0
         carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
         last = int(seg_np[-1])
-        d = jax.lax.fori_loop(0, last, lambda _, d: mjx.step(m, d), carry[0])
+        d = advance(step, carry[0], last, last, last)
         samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
         f = tasks.fitness(task, samples[:, :3], samples[:, 3:7], semantics, xp=jnp)
         ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples))
