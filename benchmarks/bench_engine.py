@@ -75,11 +75,11 @@ def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
             "mean_episode_s_one_core": float(np.mean(per))}
 
 
-def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None):
+def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax"):
     from mjxevo.sim.engine import DEFAULT_BUCKETS, Engine
 
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS, library=library,
-                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below)
+                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below, impl=impl)
     t0 = time.perf_counter()
     res = eng.evaluate(bodies, params, task, duration=duration)
     first = time.perf_counter() - t0
@@ -96,6 +96,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
     for ti in eng.assign(bodies, [len(p) for p in params]):
         groups[ti] = groups.get(ti, 0) + 1
     return {
+        "impl": impl,
         "first_call": {"wall_s": first, **s1},
         "second_call": {"wall_s": wall, **s2},
         "sim_s_per_s": s2["sim_seconds"] / wall,
@@ -106,6 +107,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "templates_used": len(groups),
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
         "nonfinite": s2["nonfinite"],
+        "dropped": s2["dropped"],
         "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])),
         # equal digests across processes = run-to-run deterministic on this backend
         "fitness_sha256": hashlib.sha256(np.concatenate([np.asarray(f, np.float64) for f in res.fitness]).tobytes()).hexdigest(),
@@ -181,6 +183,7 @@ def main() -> None:
     p.add_argument("--padding-batch", type=int, default=2048)
     p.add_argument("--no-engine", action="store_true")
     p.add_argument("--merge-below", type=int, nargs="*", default=[None], help="engine merge_below values to time, in turn (default: the engine's)")
+    p.add_argument("--impl", nargs="+", default=["jax"], choices=["jax", "warp"], help="MJX implementations to time, in turn")
     p.add_argument("--once", action="store_true", help="one engine call (throughput from its wall time less compile time)")
     p.add_argument("--max-hinges", type=int, default=None, help="template library: most hinges of a template (default: the engine's for the backend)")
     p.add_argument("--slack", type=float, default=None, help="template library: hinge slack of the tiered cover")
@@ -221,8 +224,8 @@ def main() -> None:
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
         runs = []
-        for mb in a.merge_below:
-            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb))
+        for impl, mb in [(i, m) for i in a.impl for m in a.merge_below]:
+            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb, impl=impl))
             print("engine:", json.dumps(runs[-1]), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs
@@ -239,7 +242,7 @@ def main() -> None:
     print("\n| measure | value |\n|---|---|")
     runs = result.get("engine_runs", [])
     for r in runs if len(runs) > 1 else []:
-        print(f"| engine merge_below={r['merge_below']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
+        print(f"| engine {r['impl']} merge_below={r['merge_below']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
     if "engine" in result:
         e = result["engine"]
         print(f"| engine sim-s/s | {e['sim_s_per_s']:.0f} |\n| engine steps/s | {e['steps_per_s']:.3g} |\n| engine episodes/s | {e['episodes_per_s']:.1f} |")

@@ -39,6 +39,7 @@ def main() -> None:
     p.add_argument("--body", type=int, default=0, help="index into the benchmark workload")
     p.add_argument("--max-hinges", type=int, default=12, help="template library: most hinges of a template")
     p.add_argument("--slack", type=float, default=0.34, help="template library: hinge slack of the tiered cover")
+    p.add_argument("--impl", nargs="+", default=["jax"], choices=["jax", "warp"], help="MJX implementations to time, in turn")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     import jax
@@ -57,10 +58,10 @@ def main() -> None:
     tree, _, boxes = node_boxes(body)
     fits = library.fitting(tree, boxes)
     chosen = [(t, "given") for t in a.templates] if a.templates else [(fits[0] if w == "smallest" else fits[-1], w) for w in a.which]
-    for mcp in a.mcp:
+    for impl, mcp in [(i, m) for i in a.impl for m in a.mcp]:
         physics = base if mcp < 0 else dataclasses.replace(base, max_contact_points=mcp or None)
         eng = Engine(physics=physics, semantics=semantics("reference"), buckets=tuple(a.batches), library=library,
-                     cache_dir=os.environ.get("MJXEVO_CACHE_DIR"))
+                     cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl)
         for ti, which in chosen:
             tpl = eng.library.templates[ti]
             for b in a.batches:
@@ -75,10 +76,11 @@ def main() -> None:
                 res = eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])
                 wall = time.perf_counter() - t0
                 steps = eng.stats.physics_steps - steps0
-                row = {"template": ti, "which": which, "hinges": tpl.num_hinges, "geoms": tpl.num_geoms, "batch": b,
+                row = {"impl": impl, "template": ti, "which": which, "hinges": tpl.num_hinges, "geoms": tpl.num_geoms, "batch": b,
                        "max_contact_points": physics.max_contact_points, "compile_s": compile_s, "first_call_s": first,
                        "wall_s": wall, "steps_per_s": steps / wall, "step_latency_us": 1e6 * wall / (steps / b),
-                       "fitness_mean": float(np.mean(res.fitness[0]))}
+                       "fitness_mean": float(np.mean(res.fitness[0])), "fitness_head": [float(x) for x in res.fitness[0][:8]],
+                       "dropped": eng.stats.dropped}
                 result["rows"].append(row)
                 print(json.dumps(row), flush=True)
                 _write(a.out, result)

@@ -28,6 +28,9 @@ for s in $STEPS; do
         sweep8) run sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --cpu-episodes 256 ;;  # [~130 s]
         sweep8_tight) run sweep8_tight benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --max-hinges 12 --slack 0.34 --merge-below 4096 ;;  # [~150 s]
         profile) run profile benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 256 ;;  # [~60 s]
+        warp_step) run warp_step benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batches 256 4096 --duration 1 --impl jax warp ;;  # JAX vs MuJoCo Warp, tight template
+        warp_gen) run warp_gen $GEN --impl warp ;;  # one generation on MuJoCo Warp
+        warp_sweep8) run warp_sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --impl warp ;;
         evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]
         *) echo "unknown step $s" >&2; exit 2 ;;
     esac

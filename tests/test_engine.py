@@ -187,15 +187,21 @@ def test_unexportable_rollout_falls_back_to_direct_tracing(library, golden, monk
     np.testing.assert_allclose(direct.samples[0], exported.samples[0], atol=1e-5)
 
 
-def test_engine_matches_cpu_runner_schedule_and_fitness(engine, golden):
-    p = np.random.default_rng(1).normal(size=(2, cpg_network(golden).num_params))
+def assert_matches_cpu_runner(engine, body):
+    """The engine's 5 Hz samples and fitness against C MuJoCo's runner (5 mm, 0.02) on both tasks, 1 s."""
+    p = np.random.default_rng(1).normal(size=(2, cpg_network(body).num_params))
     for task in ("rotation", "navigation"):
-        res = engine.evaluate([golden], [p], task, duration=1.0)
+        res = engine.evaluate([body], [p], task, duration=1.0)
         for j in range(2):
-            ep = run_episode(golden, p[j], task, SEM, ACCURATE, duration=1.0)
+            ep = run_episode(body, p[j], task, SEM, engine.physics, duration=1.0)
             assert res.samples[0][j].shape[0] == len(ep.times)
             np.testing.assert_allclose(res.samples[0][j][:, :3], ep.positions, atol=5e-3)
             assert abs(res.fitness[0][j] - ep.fitness) < 0.02
+    return res
+
+
+def test_engine_matches_cpu_runner_schedule_and_fitness(engine, golden):
+    assert_matches_cpu_runner(engine, golden)
 
 
 def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden):

@@ -35,7 +35,7 @@ from mjxevo.body.tree import Body
 from mjxevo.brain.cpg import cpg_network, rk4_map, weight_matrix
 from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, semantics as make_semantics
 from mjxevo.model import mjcf
-from mjxevo.sim.rollout import EpisodeBatch, make_rollout
+from mjxevo.sim.rollout import WARP_DROPPED, EpisodeBatch, make_rollout, warp_data
 from mjxevo.sim.templates import Placement, TemplateLibrary, merge_groups, node_boxes, place, template_mjcf
 from mjxevo.sim.timing import episode_schedule
 
@@ -48,6 +48,11 @@ DEFAULT_GPU_MERGE_BELOW = 1024
 # templates (12 in all; one generation of 25 drifted bodies needs 1-3 programs); a CPU is
 # throughput-bound and pays padding in full, so it gets many tight ones (93; 13-14 per generation).
 GPU_LIBRARY = (20, 10.0)
+# MJX implementations: "jax" (MJX's JAX pipeline, any backend) and "warp" (MuJoCo Warp through MJX,
+# CUDA or CPU; needs warp-lang). MuJoCo Warp's contact pool holds WARP_CONTACTS per episode on average
+# when the physics has no max_contact_points.
+IMPLS = ("jax", "warp")
+WARP_CONTACTS = 128
 CPU_LIBRARY = (12, 0.34)
 
 
@@ -80,7 +85,8 @@ class EngineStats:
     padded_episodes: int = 0
     physics_steps: int = 0
     sim_seconds: float = 0.0
-    nonfinite: int = 0
+    nonfinite: int = 0  # episodes scored -inf: non-finite state, or (MuJoCo Warp) dropped contacts
+    dropped: int = 0  # of those, episodes whose MuJoCo Warp physics dropped contacts or constraint rows
     programs: int = 0
     traces_built: int = 0  # rollouts traced, once per (template, task, duration) for any bucket
     traces_loaded: int = 0  # rollout traces loaded from the cache instead
@@ -107,6 +113,17 @@ def check_params(bodies: Sequence[Body], params: Sequence[np.ndarray]) -> list[n
             raise ValueError(f"body {i}: parameters must have shape (n, {n}), got {p.shape}")
         out.append(p)
     return out
+
+
+def _setup_warp(cache: Path | None) -> None:
+    """Check that MuJoCo Warp can be used, and keep its compiled kernels next to JAX's cache."""
+    try:
+        import warp as wp
+    except ImportError as e:
+        raise ImportError("engine impl 'warp' needs warp-lang (pip install 'mjxevo[warp]')") from e
+    if cache is not None:  # read when Warp initialises (its first kernel launch)
+        wp.config.kernel_cache_dir = str(cache / "warp")
+    wp.config.quiet = True
 
 
 def _sequential() -> bool:
@@ -168,7 +185,13 @@ class Engine:
         verbose: bool = False,
         compile_threads: int | None = None,
         merge_below: int | None = None,
+        impl: str = "jax",
     ):
+        if impl not in IMPLS:
+            raise ValueError(f"engine impl must be one of {IMPLS}, got {impl!r}")
+        if impl == "warp":
+            _setup_warp(None if cache_dir is False else default_cache_dir() if cache_dir in (None, True) else Path(cache_dir))
+        self.impl = impl
         self.physics = physics
         self.semantics = semantics if semantics is not None else make_semantics("reference")
         self.library = library if library is not None else default_library()
@@ -185,6 +208,8 @@ class Engine:
         self._c_models: dict[int, mujoco.MjModel] = {}
         self._mjx_models: dict[int, mjx.Model] = {}
         self._programs: dict[tuple, object] = {}
+        self._warmed: set[int] = set()
+        self._warned_dropped = False  # templates whose MuJoCo Warp kernels are loaded
         self._traced: dict[tuple, object] = {}
         self._placements: dict[tuple[str, int], Placement] = {}
         self._fits: dict[str, list[int]] = {}
@@ -198,7 +223,10 @@ class Engine:
 
     def _mjx_model(self, index: int) -> mjx.Model:
         if index not in self._mjx_models:
-            self._mjx_models[index] = mjx.put_model(self.template_model(index))
+            m = mjx.put_model(self.template_model(index), impl=self.impl)
+            if self.impl == "warp":  # report dropped contacts/rows only: 4 Newton iterations often hit their cap
+                m = m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(warn_overflow=WARP_DROPPED)))
+            self._mjx_models[index] = m
         return self._mjx_models[index]
 
     def placement(self, body: Body, template: int | None = None, xml: str | None = None) -> Placement:
@@ -236,6 +264,9 @@ class Engine:
         for ti, *_ in missing:  # C and MJX template models are built on this thread
             self._mjx_model(ti)
         t0 = time.perf_counter()
+        if self.impl == "warp":
+            for ti in sorted({k[0] for k in missing} - self._warmed):
+                self._warm_warp(ti)
         traces = {}  # (template, task, duration) -> example batch of one of its missing programs
         for key in missing:
             if (key[0], *key[2:]) not in self._traced:
@@ -259,6 +290,10 @@ class Engine:
                                   f"({type(e).__name__}: {e})", stacklevel=2)
                     exported = self._rollout(key[0], key[2], key[3])
             # not exportable: the plain function, traced for this bucket
+            if self.impl == "warp":
+                data0 = warp_data(self.template_model(key[0]), key[1], self._warp_contacts())
+                compiled = jax.jit(exported).lower(examples[key], data0).compile()
+                return key, (lambda batch, c=compiled, d=data0: c(batch, d)), time.perf_counter() - t1
             return key, jax.jit(exported).lower(examples[key]).compile(), time.perf_counter() - t1
 
         with ThreadPoolExecutor(max(1, min(workers, len(missing)))) as pool:
@@ -277,6 +312,8 @@ class Engine:
         """The rollout of (template, task, duration) as an `Exported` over any episode count, from the
         cache or traced now (and stored); the plain function when it cannot be exported."""
         ti, task, duration = tkey
+        if self.impl == "warp":  # one FFI call a step: cheap to trace, and jax.export rejects it
+            return self._rollout(ti, task, duration), False
         leaves, treedef = jax.tree.flatten(example)
         (episodes,) = jax.export.symbolic_shape("episodes")
         specs = [jax.ShapeDtypeStruct((episodes, *x.shape[1:]), x.dtype) for x in leaves]
@@ -291,7 +328,23 @@ class Engine:
     def _rollout(self, ti: int, task: str, duration: float):
         schedule = episode_schedule(duration, self.physics.timestep)
         return make_rollout(self._mjx_model(ti), schedule, task, self.semantics, self.library.templates[ti].num_hinges,
-                            sequential=_sequential())
+                            sequential=_sequential() and self.impl == "jax")
+
+    def _warp_contacts(self) -> int:
+        """Contacts per episode that MuJoCo Warp's pool holds on average: the profile's cap, else
+        WARP_CONTACTS."""
+        return self.physics.max_contact_points or WARP_CONTACTS
+
+    def _warm_warp(self, ti: int) -> None:
+        """Load (JIT-compile or read from Warp's kernel cache) the template's MuJoCo Warp kernels now,
+        with one step of one episode, so that compile time is not counted as run time."""
+        t = time.perf_counter()
+        m = self._mjx_model(ti)
+        d = warp_data(self.template_model(ti), 1, self._warp_contacts())
+        jax.block_until_ready(jax.jit(mjx.step)(m, d))
+        self._warmed.add(ti)
+        if self.verbose:
+            print(f"[mjxevo] MuJoCo Warp kernels of template {ti} loaded: {time.perf_counter() - t:.1f} s", flush=True)
 
     def _export_path(self, tkey: tuple, specs: list) -> Path | None:
         """Where the traced program of (template, task, duration) is cached: named by everything that
@@ -362,15 +415,20 @@ class Engine:
                       f"{time.perf_counter() - t2:.2f} s", flush=True)
         else:
             outputs = [self._programs[key](batch) for key, _, batch in work]  # async dispatch, then fetch
-        outputs = [(np.asarray(f), np.asarray(s)) for f, s in outputs]
+        outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
         self.stats.run_s += time.perf_counter() - t1
-        for (key, chunk, _), (f, s) in zip(work, outputs):
+        for (key, chunk, _), (f, s, dropped) in zip(work, outputs):
             for k, (i, j) in enumerate(chunk):
                 fitness[i][j] = f[k]
                 samples[i][j] = s[k]
             self.stats.episodes += len(chunk)
             self.stats.padded_episodes += key[1]
             self.stats.nonfinite += int(np.sum(~np.isfinite(f[: len(chunk)])))
+            self.stats.dropped += int(np.sum(dropped[: len(chunk)]))
+            if np.any(dropped[: len(chunk)]) and not self._warned_dropped:
+                self._warned_dropped = True
+                warnings.warn(f"mjxevo: MuJoCo Warp dropped contacts or constraint rows in {int(np.sum(dropped[: len(chunk)]))} "
+                              f"episodes (scored -inf); raise physics.max_contact_points", stacklevel=2)
             self.stats.physics_steps += len(chunk) * schedule.num_steps
             self.stats.sim_seconds += len(chunk) * duration
         return EngineResult(fitness, samples)

@@ -8,10 +8,12 @@ CPU runner follows, so both engines step, control and sample at identical step i
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import chex
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from mujoco import mjx
 
@@ -73,9 +75,34 @@ def advance(step, state, n, lo: int, hi: int):
     return jax.lax.fori_loop(0, hi - lo, extra, state)
 
 
-def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: Semantics, num_hinges: int, sequential: bool = False):
-    """A function EpisodeBatch -> (fitness (E,), samples (E, S, 7)), to be jitted. `sequential` maps
-    over episodes one at a time (`lax.map`) instead of vmapping them: see `Engine` for why on CPU."""
+# MuJoCo Warp overflow bits (mujoco_warp OverflowType) that mean contacts or constraint rows were dropped.
+# ITERATIONS / LS_ITERATIONS (solver hit its iteration cap) are expected at 4 Newton iterations.
+WARP_DROPPED = 1 | 2 | 4 | 8 | 16  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, CCD
+
+
+def warp_data(model: mujoco.MjModel, episodes: int, contacts: int) -> mjx.Data:
+    """Initial MuJoCo Warp data for a batch: a contact pool of `contacts` per episode on average
+    (shared by the batch) and room for every one of them in each episode's constraint rows
+    (pyramidal cone, condim 3: 4 rows a contact) plus two limit rows per joint."""
+    njmax = 4 * contacts + 2 * model.njnt
+    return mjx.make_data(model, impl="warp", naconmax=episodes * contacts, njmax=njmax)
+
+
+def make_rollout(
+    template: mjx.Model,
+    schedule: Schedule,
+    task: str,
+    semantics: Semantics,
+    num_hinges: int,
+    sequential: bool = False,
+):
+    """A function (EpisodeBatch, data0) -> (fitness (E,), samples (E, S, 7), dropped (E,)), to be
+    jitted. `data0` is the initial (unbatched) mjx.Data: `mjx.make_data(template)` when None, which
+    only the JAX implementation allows; MuJoCo Warp's data holds a contact pool sized for the whole
+    batch (`warp_data`), too large to embed in the program. `sequential` maps over episodes one at a
+    time (`lax.map`) instead of vmapping them: see `Engine` for why on CPU. `dropped` flags episodes
+    whose physics dropped contacts or constraint rows (MuJoCo Warp's overflow bits; always False on
+    JAX); their fitness is -inf, like a non-finite episode's."""
     check_task(task)
     seg_np = segments(schedule)
     seg = jnp.asarray(seg_np)
@@ -84,10 +111,11 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
     output = semantics.cpg_output
     rule = semantics.target_reached
     H = num_hinges
-    data0 = mjx.make_data(template)
+    warp = template.impl == mjx.Impl.WARP
 
-    def episode(fields: dict[str, jax.Array], cpg_matrix, cpg_state, dof_actuator, dof_joint, dof_mask):
-        m = template.tree_replace(fields)
+    def episode(data0, fields: dict[str, jax.Array], cpg_matrix, cpg_state, dof_actuator, dof_joint, dof_mask):
+        # Warp's model has no dof_M0 and stores geom_aabb as (ngeom, 2, 3).
+        m = template.tree_replace({k: v.reshape(getattr(template, k).shape) for k, v in fields.items() if not (warp and k == "dof_M0")})
         d = data0.replace(qpos=fields["qpos0"])
 
         def step(d):
@@ -119,15 +147,20 @@ def make_rollout(template: mjx.Model, schedule: Schedule, task: str, semantics: 
         d = advance(step, carry[0], last, last, last)
         samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
         f = tasks.fitness(task, samples[:, :3], samples[:, 3:7], semantics, xp=jnp)
-        ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples))
-        return jnp.where(ok, f, -jnp.inf), samples
+        dropped = (d._impl.overflow & WARP_DROPPED) != 0 if warp else jnp.bool_(False)
+        ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples)) & ~dropped
+        return jnp.where(ok, f, -jnp.inf), samples, dropped
 
-    def rollout(batch: EpisodeBatch) -> tuple[jax.Array, jax.Array]:
+    def rollout(batch: EpisodeBatch, data0: mjx.Data | None = None) -> tuple[jax.Array, jax.Array, jax.Array]:
         chex.assert_rank(batch.cpg_matrix, 3)
         chex.assert_shape(batch.cpg_state, (batch.cpg_matrix.shape[0], 2 * H))
+        if data0 is None:
+            if warp:
+                raise ValueError("a MuJoCo Warp rollout needs its initial data (rollout.warp_data)")
+            data0 = mjx.make_data(template)
         args = (batch.fields, batch.cpg_matrix, batch.cpg_state, batch.dof_actuator, batch.dof_joint, batch.dof_mask)
         if sequential:
-            return jax.lax.map(lambda a: episode(*a), args)
-        return jax.vmap(episode)(*args)
+            return jax.lax.map(lambda a: episode(data0, *a), args)
+        return jax.vmap(functools.partial(episode, data0))(*args)
 
     return rollout

@@ -1,0 +1,45 @@
+"""The engine on MuJoCo Warp (`Engine(impl="warp")`), run here on Warp's CPU device: it follows C
+MuJoCo like the JAX implementation does (same tolerances as test_engine), and an episode whose contact
+pool overflows is scored -inf and counted instead of silently losing contacts.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("warp")
+
+from test_engine import ACCURATE, SEM, assert_matches_cpu_runner  # noqa: E402
+
+from mjxevo.brain import cpg_network  # noqa: E402
+from mjxevo.sim.engine import Engine  # noqa: E402
+from mjxevo.sim.templates import TemplateLibrary  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def warp_engine(tmp_path_factory):
+    return Engine(physics=ACCURATE, semantics=SEM, library=TemplateLibrary.build(), buckets=(4,),
+                  cache_dir=tmp_path_factory.mktemp("cache"), impl="warp")
+
+
+def test_warp_engine_matches_cpu_runner(warp_engine, golden):
+    res = assert_matches_cpu_runner(warp_engine, golden)
+    assert warp_engine.stats.dropped == 0
+    assert np.ptp(res.samples[0][0][:, 0]) > 1e-3  # the robot did move
+
+
+def test_overflowing_contact_pool_scores_minus_inf(golden, tmp_path):
+    # A pool of 1 contact per episode: a robot resting on 4+ box corners overflows it at once.
+    tiny = dataclasses.replace(ACCURATE, max_contact_points=1)
+    eng = Engine(physics=tiny, semantics=SEM, library=TemplateLibrary.build(), buckets=(4,), cache_dir=tmp_path, impl="warp")
+    p = np.random.default_rng(2).normal(size=(2, cpg_network(golden).num_params))
+    with pytest.warns(UserWarning, match="dropped contacts"):
+        res = eng.evaluate([golden], [p], "rotation", duration=0.4)
+    assert np.all(res.fitness[0] == -np.inf)
+    assert eng.stats.dropped == 2 and eng.stats.nonfinite == 2
+
+
+def test_unknown_impl_is_rejected():
+    with pytest.raises(ValueError, match="engine impl must be one of"):
+        Engine(impl="cuda", cache_dir=False)
