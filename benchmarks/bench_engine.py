@@ -55,24 +55,38 @@ def _cpu_episode(job) -> float:
 
     text, p, task, physics, duration = job
     t0 = time.perf_counter()
-    run_episode(develop(G.deserialize(text)), p, task, semantics("reference"), Physics(**physics), duration=duration)
-    return time.perf_counter() - t0
+    ep = run_episode(develop(G.deserialize(text)), p, task, semantics("reference"), Physics(**physics), duration=duration)
+    return time.perf_counter() - t0, float(ep.fitness)
 
 
 def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
-    jobs = []
+    jobs, pairs = [], []
     rng = np.random.default_rng(1)
     for k in range(episodes):
         i = int(rng.integers(len(texts)))
+        pairs.append((i, k % len(params[i])))
         jobs.append((texts[i], params[i][k % len(params[i])], task, dataclasses.asdict(physics), duration))
     # spawn: forking a process that has started JAX threads can deadlock
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         list(pool.map(_cpu_episode, jobs[:workers]))  # warm the workers (imports)
         t0 = time.perf_counter()
-        per = list(pool.map(_cpu_episode, jobs, chunksize=1))
+        out = list(pool.map(_cpu_episode, jobs, chunksize=1))
         wall = time.perf_counter() - t0
     return {"episodes": episodes, "workers": workers, "wall_s": wall, "sim_s_per_s": episodes * duration / wall,
-            "mean_episode_s_one_core": float(np.mean(per))}
+            "mean_episode_s_one_core": float(np.mean([t for t, _ in out])),
+            "pairs": pairs, "fitness": [f for _, f in out]}
+
+
+def agreement(run: dict, cpu: dict) -> dict:
+    """The engine's fitness against C MuJoCo's on the CPU baseline's (body, candidate) pairs, at the same
+    physics: how faithfully this implementation reproduces the physics reference."""
+    from scipy.stats import spearmanr
+
+    e = np.array([run["fitness"][i][j] for i, j in cpu["pairs"]])
+    c = np.array(cpu["fitness"])
+    ok = np.isfinite(e) & np.isfinite(c)
+    return {"impl": run["impl"], "pairs": int(ok.sum()), "spearman": float(spearmanr(e[ok], c[ok]).statistic),
+            "median_abs_diff": float(np.median(np.abs(e[ok] - c[ok]))), "median_abs_cpu": float(np.median(np.abs(c[ok])))}
 
 
 def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax"):
@@ -110,6 +124,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "dropped": s2["dropped"],
         "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])),
         # equal digests across processes = run-to-run deterministic on this backend
+        "fitness": [[float(x) for x in f] for f in res.fitness],
         "fitness_sha256": hashlib.sha256(np.concatenate([np.asarray(f, np.float64) for f in res.fitness]).tobytes()).hexdigest(),
     }
 
@@ -226,13 +241,15 @@ def main() -> None:
         runs = []
         for impl, mb in [(i, m) for i in a.impl for m in a.merge_below]:
             runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb, impl=impl))
-            print("engine:", json.dumps(runs[-1]), flush=True)
+            print("engine:", json.dumps({k: v for k, v in runs[-1].items() if k != "fitness"}), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs
         result["engine"] = max(runs, key=lambda r: r["sim_s_per_s"])
     if a.cpu_episodes:
         result["cpu"] = cpu_baseline(texts, params, a.task, physics, duration, a.cpu_episodes, a.cpu_workers)
-        print("cpu:", json.dumps(result["cpu"]), flush=True)
+        print("cpu:", json.dumps({k: v for k, v in result["cpu"].items() if k not in ("pairs", "fitness")}), flush=True)
+        if "engine_runs" in result:
+            result["agreement_with_cpu"] = [agreement(r, result["cpu"]) for r in result["engine_runs"]]
     _write(a.out, result)
     if a.padding:
         result["padding"] = padding_study(bodies, a.task, physics, duration, a.padding, a.padding_batch, library)
@@ -251,6 +268,8 @@ def main() -> None:
         print(f"| CPU MuJoCo sim-s/s ({result['cpu']['workers']} procs) | {result['cpu']['sim_s_per_s']:.0f} |")
     if "speedup_vs_cpu" in result:
         print(f"| engine / CPU | {result['speedup_vs_cpu']:.2f}x |")
+    for g in result.get("agreement_with_cpu", []):
+        print(f"| {g['impl']} vs C MuJoCo fitness ({g['pairs']} pairs): Spearman, median abs diff | {g['spearman']:.3f}, {g['median_abs_diff']:.3g} |")
     for r in result.get("padding", []):
         print(f"| padding {r['hinges']}h -> {r['template_hinges']}h, {r['exact_geoms']} -> {r['template_geoms']} geoms | {100 * r['overhead']:.0f}% |")
 

@@ -29,6 +29,7 @@ def main() -> None:
     p.add_argument("configs", nargs="+", type=Path)
     p.add_argument("--seeds", default="0")
     p.add_argument("--generations", type=int, default=2, help="generations to time (2 for an estimate)")
+    p.add_argument("--engine", choices=["mjx", "mjx-warp", "cpu"], default=None, help="override the configs' engine")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     if a.generations < 1:
@@ -37,6 +38,8 @@ def main() -> None:
     import mujoco
 
     configs = [load_experiment(c) for c in a.configs]
+    if a.engine:
+        configs = [dataclasses.replace(c, engine=a.engine) for c in configs]
     runs = [(c, s) for c in configs for s in parse_seeds(a.seeds)]
     out_dir = Path(tempfile.mkdtemp(prefix="mjxevo-bench-"))
     sweep = Sweep(runs, out_dir, progress=False, verbose=True)
@@ -49,6 +52,7 @@ def main() -> None:
         "mujoco": mujoco.__version__,
         "runs": len(runs),
         "configs": [str(c) for c in a.configs],
+        "engine": configs[0].engine,
         "generations": [],
     }
     gens = configs[0].evolution.generations

@@ -10,7 +10,7 @@
 set -u
 : "${OUT:?set OUT to the results folder}"
 mkdir -p "$OUT"
-STEPS=${STEPS:-"gen_cold gen_warm padding reference sweep8 sweep8_tight profile evolution"}
+STEPS=${STEPS:-"warp_step gen_cold gen_warm padding reference warp_sweep8 sweep8 sweep8_tight profile warp_evolution evolution"}
 nvidia-smi --query-gpu=name,driver_version --format=csv > "$OUT/smi.txt" 2>&1
 GEN="benchmarks/bench_engine.py --physics fast --task rotation --runs 1 --once"
 run() {
@@ -21,17 +21,17 @@ run() {
 }
 for s in $STEPS; do
     case $s in
-        gen_cold) run gen_cold $GEN --cpu-episodes 64 ;;  # one generation, cold caches [~100 s]
-        gen_warm) run gen_warm $GEN ;;  # the same in a new process: warm trace + XLA caches [~45 s]
+        gen_cold) run gen_cold $GEN --impl jax warp --cpu-episodes 256 ;;  # one generation on both MJX impls, cold caches, + C MuJoCo [~150 s]
+        gen_warm) run gen_warm $GEN --impl jax warp ;;  # the same in a new process: warm trace, XLA and Warp kernel caches [~60 s]
         padding) run padding benchmarks/bench_engine.py --no-engine --padding 2 --padding-batch 1024 --duration 2 ;;  # [~100 s]
         reference) run reference benchmarks/bench_engine.py --physics reference --bodies 4 --duration 0.6 --once --cpu-episodes 32 ;;  # [~150 s]
         sweep8) run sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --cpu-episodes 256 ;;  # [~130 s]
         sweep8_tight) run sweep8_tight benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --max-hinges 12 --slack 0.34 --merge-below 4096 ;;  # [~150 s]
         profile) run profile benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 256 ;;  # [~60 s]
         warp_step) run warp_step benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batches 256 4096 --duration 1 --impl jax warp ;;  # JAX vs MuJoCo Warp, tight template
-        warp_gen) run warp_gen $GEN --impl warp ;;  # one generation on MuJoCo Warp
         warp_sweep8) run warp_sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --impl warp ;;
         evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]
+        warp_evolution) run warp_evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 --engine mjx-warp ;;
         *) echo "unknown step $s" >&2; exit 2 ;;
     esac
 done

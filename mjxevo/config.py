@@ -345,7 +345,7 @@ class ExperimentConfig:
     evolution: EvolutionConfig = EvolutionConfig()
     learning: LearningConfig = LearningConfig()
     duration: float | None = None  # episode seconds; None = the profile's for the task
-    engine: Literal["mjx", "cpu"] = "mjx"
+    engine: Literal["mjx", "mjx-warp", "cpu"] = "mjx"  # mjx-warp: MJX on MuJoCo Warp (needs mjxevo[warp])
     shared_seed: int = 42  # seed of the shared initial population (SPEC §4.2, row 18)
 
     @property

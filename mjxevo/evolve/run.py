@@ -82,7 +82,8 @@ def make_engine(config: ExperimentConfig, verbose: bool = False):
         return CpuEngine(config.physics, config.semantics)
     from mjxevo.sim.engine import Engine
 
-    return Engine(physics=config.physics, semantics=config.semantics, verbose=verbose)
+    impl = "warp" if config.engine == "mjx-warp" else "jax"
+    return Engine(physics=config.physics, semantics=config.semantics, verbose=verbose, impl=impl)
 
 
 class Sweep:
