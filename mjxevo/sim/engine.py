@@ -223,7 +223,12 @@ class Engine:
 
     def _mjx_model(self, index: int) -> mjx.Model:
         if index not in self._mjx_models:
-            m = mjx.put_model(self.template_model(index), impl=self.impl)
+            kw = {}
+            if self.impl == "warp" and os.environ.get("MJXEVO_WARP_GRAPH_MODE"):  # benchmarking knob, see README
+                import warp as wp
+
+                kw["graph_mode"] = getattr(wp.JaxCallableGraphMode, os.environ["MJXEVO_WARP_GRAPH_MODE"])
+            m = mjx.put_model(self.template_model(index), impl=self.impl, **kw)
             if self.impl == "warp":  # report dropped contacts/rows only: 4 Newton iterations often hit their cap
                 m = m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(warn_overflow=WARP_DROPPED)))
             self._mjx_models[index] = m
