@@ -129,7 +129,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
     }
 
 
-def padding_study(bodies, task, physics, duration, n_bodies, batch, lib):
+def padding_study(bodies, task, physics, duration, n_bodies, batch, lib, impl="jax"):
     """Steps/s of a body in its template vs in an exact template (its own tree, its own geom counts)."""
     from mjxevo.sim import hinge_trees as ht
     from mjxevo.sim.engine import Engine
@@ -151,9 +151,9 @@ def padding_study(bodies, task, physics, duration, n_bodies, batch, lib):
         slots = tuple(int(em.body_geomnum[1 if rb == -1 else 2 + rb]) for rb in order)
         exact_lib = TemplateLibrary((Template(tree, slots),), lib.max_hinges, lib.slack, 1)
         p = np.random.default_rng(0).normal(size=(batch, cpg_network(body).num_params))
-        row = {"hinges": body.num_hinges, "exact_geoms": int(sum(slots))}
+        row = {"impl": impl, "hinges": body.num_hinges, "exact_geoms": int(sum(slots))}
         for name, library in (("padded", lib), ("exact", exact_lib)):
-            eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), cache_dir=os.environ.get("MJXEVO_CACHE_DIR"))
+            eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl)
             eng.evaluate([body], [p], task, duration=duration)
             eng.stats = type(eng.stats)()
             t0 = time.perf_counter()
@@ -252,7 +252,7 @@ def main() -> None:
             result["agreement_with_cpu"] = [agreement(r, result["cpu"]) for r in result["engine_runs"]]
     _write(a.out, result)
     if a.padding:
-        result["padding"] = padding_study(bodies, a.task, physics, duration, a.padding, a.padding_batch, library)
+        result["padding"] = [r for impl in a.impl for r in padding_study(bodies, a.task, physics, duration, a.padding, a.padding_batch, library, impl)]
     if "engine" in result and "cpu" in result:
         result["speedup_vs_cpu"] = result["engine"]["sim_s_per_s"] / result["cpu"]["sim_s_per_s"]
     _write(a.out, result)
@@ -271,7 +271,7 @@ def main() -> None:
     for g in result.get("agreement_with_cpu", []):
         print(f"| {g['impl']} vs C MuJoCo fitness ({g['pairs']} pairs): Spearman, median abs diff | {g['spearman']:.3f}, {g['median_abs_diff']:.3g} |")
     for r in result.get("padding", []):
-        print(f"| padding {r['hinges']}h -> {r['template_hinges']}h, {r['exact_geoms']} -> {r['template_geoms']} geoms | {100 * r['overhead']:.0f}% |")
+        print(f"| padding ({r['impl']}) {r['hinges']}h -> {r['template_hinges']}h, {r['exact_geoms']} -> {r['template_geoms']} geoms | {100 * r['overhead']:.0f}% |")
 
 
 if __name__ == "__main__":
