@@ -12,18 +12,20 @@ set -u
 mkdir -p "$OUT"
 STEPS=${STEPS:-"warp_step gen_cold gen_warm padding reference warp_sweep8 sweep8 sweep8_tight profile warp_evolution evolution"}
 nvidia-smi --query-gpu=name,driver_version --format=csv > "$OUT/smi.txt" 2>&1
+IMPLS=${IMPLS:-"jax warp"}  # MJX implementations of the gen_* and padding steps
+TAG=${TAG:-}  # appended to every step's file names
 GEN="benchmarks/bench_engine.py --physics fast --task rotation --runs 1 --once"
 run() {
-    local name=$1; shift
+    local name=$1$TAG; shift
     echo "== $name $(date +%T)"
     python3 "$@" --out "$OUT/$name.json" > "$OUT/$name.log" 2>&1
     grep -v "^W[0-9]\{4\} \|Failed to import" "$OUT/$name.log" | tail -4
 }
 for s in $STEPS; do
     case $s in
-        gen_cold) run gen_cold $GEN --impl jax warp --cpu-episodes 256 ;;  # one generation on both MJX impls, cold caches, + C MuJoCo [~150 s]
-        gen_warm) run gen_warm $GEN --impl jax warp ;;  # the same in a new process: warm trace, XLA and Warp kernel caches [~60 s]
-        padding) run padding benchmarks/bench_engine.py --no-engine --padding 2 --padding-batch 1024 --duration 2 --impl jax warp ;;  # [~100 s]
+        gen_cold) run gen_cold $GEN --impl $IMPLS --cpu-episodes 256 ;;  # one generation on both MJX impls, cold caches, + C MuJoCo [~150 s]
+        gen_warm) run gen_warm $GEN --impl $IMPLS ;;  # the same in a new process: warm trace, XLA and Warp kernel caches [~60 s]
+        padding) run padding benchmarks/bench_engine.py --no-engine --padding 2 --padding-batch 1024 --duration 2 --impl $IMPLS ;;  # [~100 s]
         reference) run reference benchmarks/bench_engine.py --physics reference --bodies 4 --duration 0.6 --once --cpu-episodes 32 ;;  # [~150 s]
         sweep8) run sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --cpu-episodes 256 ;;  # [~130 s]
         sweep8_tight) run sweep8_tight benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --max-hinges 12 --slack 0.34 --merge-below 4096 ;;  # [~150 s]
