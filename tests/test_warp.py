@@ -43,3 +43,15 @@ def test_overflowing_contact_pool_scores_minus_inf(golden, tmp_path):
 def test_unknown_impl_is_rejected():
     with pytest.raises(ValueError, match="engine impl must be one of"):
         Engine(impl="cuda", cache_dir=False)
+
+
+def test_config_engine_mjx_warp_builds_a_warp_engine(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from mjxevo.config import load_experiment
+    from mjxevo.evolve.run import make_engine
+
+    monkeypatch.setenv("MJXEVO_CACHE_DIR", str(tmp_path))  # not the user's cache
+    smoke = load_experiment(Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml")
+    assert make_engine(dataclasses.replace(smoke, engine="mjx-warp")).impl == "warp"
+    assert make_engine(dataclasses.replace(smoke, engine="mjx")).impl == "jax"

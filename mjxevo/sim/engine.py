@@ -11,6 +11,9 @@ cache (on by default, in a user cache directory) makes later processes start war
 task, duration) is traced once for any episode count (`jax.export`, symbolic batch) and the trace is
 kept in that directory too, since tracing MJX's step for a large template takes longer than loading
 its compiled code. Compile time is measured separately from run time (`EngineStats`).
+
+`impl` picks MJX's implementation: "jax" (default) or "warp" (MuJoCo Warp; the template's robot
+fields are Warp's per-world model fields, and Warp's kernels are cached next to JAX's programs).
 """
 
 from __future__ import annotations
@@ -48,12 +51,12 @@ DEFAULT_GPU_MERGE_BELOW = 1024
 # templates (12 in all; one generation of 25 drifted bodies needs 1-3 programs); a CPU is
 # throughput-bound and pays padding in full, so it gets many tight ones (93; 13-14 per generation).
 GPU_LIBRARY = (20, 10.0)
+CPU_LIBRARY = (12, 0.34)
 # MJX implementations: "jax" (MJX's JAX pipeline, any backend) and "warp" (MuJoCo Warp through MJX,
 # CUDA or CPU; needs warp-lang). MuJoCo Warp's contact pool holds WARP_CONTACTS per episode on average
 # when the physics has no max_contact_points.
 IMPLS = ("jax", "warp")
 WARP_CONTACTS = 128
-CPU_LIBRARY = (12, 0.34)
 
 
 def default_library() -> TemplateLibrary:
@@ -208,8 +211,8 @@ class Engine:
         self._c_models: dict[int, mujoco.MjModel] = {}
         self._mjx_models: dict[int, mjx.Model] = {}
         self._programs: dict[tuple, object] = {}
-        self._warmed: set[int] = set()
-        self._warned_dropped = False  # templates whose MuJoCo Warp kernels are loaded
+        self._warmed: set[int] = set()  # templates whose MuJoCo Warp kernels are loaded
+        self._warned_dropped = False
         self._traced: dict[tuple, object] = {}
         self._placements: dict[tuple[str, int], Placement] = {}
         self._fits: dict[str, list[int]] = {}
