@@ -239,11 +239,13 @@ def test_advance_steps_exactly_n_times_with_known_trip_counts():
     lo, hi = int(seg.min()), int(seg.max())
     assert (lo, hi) == (49, 51)  # float64 time accumulation: 49-51 steps per 0.2 s tick
     step = lambda x: {"count": x["count"] + 1, "t": x["t"] + 0.004}  # noqa: E731
-    run = jax.jit(lambda n: advance(step, {"count": jnp.int32(0), "t": jnp.float32(0)}, n, lo, hi))
+    def run(n):
+        return advance(step, {"count": jnp.int32(0), "t": jnp.float32(0)}, n, lo, hi)
+
     for n in (49, 50, 51):
-        out = run(jnp.int32(n))
+        out = jax.jit(run)(jnp.int32(n))
         assert int(out["count"]) == n
         np.testing.assert_allclose(float(out["t"]), 0.004 * n, rtol=1e-6)
-    jaxpr = jax.make_jaxpr(lambda n: advance(step, {"count": jnp.int32(0), "t": jnp.float32(0)}, n, lo, hi))(jnp.int32(50))
+    jaxpr = jax.make_jaxpr(run)(jnp.int32(50))
     prims = [e.primitive.name for e in jaxpr.jaxpr.eqns]
     assert prims.count("scan") == 2 and "while" not in prims  # fixed-length loops only, none bounded by n

@@ -192,16 +192,17 @@ class Engine:
     ):
         if impl not in IMPLS:
             raise ValueError(f"engine impl must be one of {IMPLS}, got {impl!r}")
+        cache = None if cache_dir is False else default_cache_dir() if cache_dir in (None, True) else Path(cache_dir)
         if impl == "warp":
-            _setup_warp(None if cache_dir is False else default_cache_dir() if cache_dir in (None, True) else Path(cache_dir))
+            _setup_warp(cache)
         self.impl = impl
         self.physics = physics
         self.semantics = semantics if semantics is not None else make_semantics("reference")
         self.library = library if library is not None else default_library()
         self.buckets = tuple(sorted(buckets))
-        if cache_dir is not False:
-            enable_compilation_cache(None if cache_dir in (None, True) else cache_dir)
-        self._export_dir = None if cache_dir is False else default_cache_dir() if cache_dir in (None, True) else Path(cache_dir)
+        if cache is not None:
+            enable_compilation_cache(cache)
+        self._export_dir = cache
         self.verbose = verbose
         self.compile_threads = compile_threads or max(1, (os.cpu_count() or 2) // 2)
         # Merging small groups into shared templates pays on GPUs (latency-bound at small batches),
@@ -432,10 +433,11 @@ class Engine:
             self.stats.episodes += len(chunk)
             self.stats.padded_episodes += key[1]
             self.stats.nonfinite += int(np.sum(~np.isfinite(f[: len(chunk)])))
-            self.stats.dropped += int(np.sum(dropped[: len(chunk)]))
-            if np.any(dropped[: len(chunk)]) and not self._warned_dropped:
+            n_dropped = int(np.sum(dropped[: len(chunk)]))
+            self.stats.dropped += n_dropped
+            if n_dropped and not self._warned_dropped:
                 self._warned_dropped = True
-                warnings.warn(f"mjxevo: MuJoCo Warp dropped contacts or constraint rows in {int(np.sum(dropped[: len(chunk)]))} "
+                warnings.warn(f"mjxevo: MuJoCo Warp dropped contacts or constraint rows in {n_dropped} "
                               f"episodes (scored -inf); raise physics.max_contact_points", stacklevel=2)
             self.stats.physics_steps += len(chunk) * schedule.num_steps
             self.stats.sim_seconds += len(chunk) * duration
