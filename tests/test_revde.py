@@ -110,6 +110,37 @@ def test_starting_fitness_is_inherited_brain_through_optimize():
     assert float(res.starting_fitness) == float(rec.fitness[0][0])
 
 
+def test_float64_inherited_brain_is_kept_bit_for_bit():
+    # the original learned in numpy float64: a brain no candidate beats comes back exactly, including
+    # values float32 cannot represent
+    inherited = np.array([0.1, -1 / 3, 2.0**-30 + 1.0, 1e-9, np.pi, -0.7, 12.345678901, 0.0])
+    peak = lambda x: -np.sum((np.asarray(x) - inherited) ** 2, -1)  # max exactly at the inherited brain
+    rec = Recorder(peak)
+    res, _ = optimize(jax.random.key(5), inherited, full_mask(), rec)
+    assert rec.batches[0].dtype == np.float64
+    np.testing.assert_array_equal(rec.batches[0][0], inherited)
+    np.testing.assert_array_equal(np.asarray(res.best_params), inherited)
+    assert float(res.starting_fitness) == float(res.final_fitness) == 0.0
+
+
+def test_result_does_not_depend_on_padded_width():
+    # the same robot, padded to 5 or 8 parameters (as it would be beside other robots of a batch or a
+    # sweep), draws the same noise, permutations and crossover bits for its own 3 parameters
+    inherited = np.array([0.3, -0.2, 0.9])
+    center = np.array([1.0, -1.0, 0.5])
+    results = []
+    for d in (3, 5, D):
+        pad = lambda x: np.pad(x, (0, d - 3))
+        objective = lambda x: -np.sum((np.asarray(x)[..., :3] - center) ** 2, -1)
+        res, _ = optimize(jax.random.key(6), pad(inherited), prefix_mask(3, d), objective)
+        results.append(res)
+        np.testing.assert_array_equal(np.asarray(res.best_params)[3:], 0.0)
+    for res in results[1:]:
+        np.testing.assert_array_equal(np.asarray(res.best_params)[:3], np.asarray(results[0].best_params))
+        np.testing.assert_array_equal(res.learning_curve, results[0].learning_curve)
+    assert float(results[0].final_fitness) > float(results[0].starting_fitness)
+
+
 # ---- elitism -------------------------------------------------------------------------------------
 
 
@@ -124,7 +155,7 @@ def test_elitism_best_never_decreases_and_final_is_max_of_all():
     res, state = optimize(jax.random.key(4), 2 * jnp.ones(D), full_mask(), rec)
     curve = np.asarray(res.learning_curve)
     assert np.all(np.diff(curve) >= 0)
-    all_fitness = np.concatenate(rec.fitness).astype(np.float32)
+    all_fitness = np.concatenate(rec.fitness).astype(np.float64)
     assert all_fitness.shape == (280,)
     assert float(res.final_fitness) == all_fitness.max()
     assert curve[-1] == all_fitness.max()
@@ -318,16 +349,18 @@ def test_vmap_equals_per_robot_runs():
     keys = jax.random.split(jax.random.key(20), B)
     rkeys = [round_keys(k, strategy.num_generations) for k in keys]
 
-    # hand-driven vmapped run (jitted only to keep the test fast; vmap is what is under test)
+    # hand-driven vmapped run (jitted only to keep the test fast; vmap is what is under test), in
+    # float64 as optimize runs RevDE
     v_init, v_ask, v_tell = (jax.jit(jax.vmap(f)) for f in (strategy.init, strategy.ask, strategy.tell))
-    state, batch = v_init(jnp.stack([r[0] for r in rkeys]), inherited, masks)
-    assert batch.shape == (B, 10, D)
-    state = v_tell(state, batch, fn_b(batch))
-    for g in range(1, strategy.num_generations):
-        state, batch = v_ask(state, jnp.stack([r[g] for r in rkeys]))
-        assert batch.shape == (B, 30, D)
+    with jax.enable_x64(True):
+        state, batch = v_init(jnp.stack([r[0] for r in rkeys]), jnp.asarray(inherited, jnp.float64), masks)
+        assert batch.shape == (B, 10, D) and batch.dtype == jnp.float64
         state = v_tell(state, batch, fn_b(batch))
-    res_v = jax.vmap(strategy.result)(state)
+        for g in range(1, strategy.num_generations):
+            state, batch = v_ask(state, jnp.stack([r[g] for r in rkeys]))
+            assert batch.shape == (B, 30, D)
+            state = v_tell(state, batch, fn_b(batch))
+        res_v = jax.vmap(strategy.result)(state)
     np.testing.assert_array_equal(state.num_assessments, [280] * B)
 
     for b in range(B):

@@ -18,6 +18,12 @@ caller passed there, so they never influence fitness or selection.
 
 Non-finite fitness (NaN, +inf, -inf) is mapped to -inf before anything else looks at it (SPEC §0
 row 20): such a candidate ranks last and is never best; the count is kept in `RevDEState.num_nonfinite`.
+
+Precision and randomness. The original learned in numpy float64, so `optimize` and `optimize_many`
+run every RevDE step in float64 (a local `jax.enable_x64` scope; the simulator between steps keeps its
+own precision): row 0 is then the inherited vector bit for bit. Every random draw that touches
+parameter column j comes from `fold_in(key, j)`, so a robot's draws do not depend on how far its
+vector is padded, i.e. on which other robots (of its run or of other runs in a sweep) share its batch.
 """
 
 from __future__ import annotations
@@ -161,7 +167,8 @@ class RevDE:
         chex.assert_shape(mask, (D,))
         chex.assert_type(mask, bool)
         inherited = jnp.where(mask, inherited, 0.0)
-        noise = self.init_sigma * jax.random.normal(key, (P - 1, D), dtype=inherited.dtype)
+        normal = jax.vmap(lambda k: jax.random.normal(k, (P - 1,), dtype=inherited.dtype))
+        noise = self.init_sigma * normal(_column_keys(key, D)).T
         population = jnp.concatenate([inherited[None], inherited[None] + jnp.where(mask, noise, 0.0)])
         neg_inf = jnp.asarray(-jnp.inf, dtype=inherited.dtype)
         state = RevDEState(
@@ -201,16 +208,18 @@ class RevDE:
     def _ask_randomness(self, key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Two independent uniform permutations of range(P) and the (3P, D) Bernoulli(CR) mask.
 
-        All drawn from one `random.bits` call: a permutation is the stable argsort of P i.i.d. 32-bit
-        words (ties have probability ~1e-8), and an element takes the mutant iff its 23-bit uniform is
-        < CR, as `jax.random.bernoulli` does. One threefry call keeps compile time low on CPU.
+        A permutation is the stable argsort of P i.i.d. 32-bit words (ties have probability ~1e-8);
+        an element takes the mutant iff its 23-bit uniform is < CR, as `jax.random.bernoulli` does.
+        Column j of the mask comes from its own key, so it does not depend on D.
         """
         P, D = self.popsize, self.num_params
-        bits = jax.random.bits(key, (2 * P + 3 * P * D,), jnp.uint32)
+        perm_key, cross_key = jax.random.split(key)
+        bits = jax.random.bits(perm_key, (2 * P,), jnp.uint32)
         perm1 = jnp.argsort(bits[:P], stable=True)
-        perm2 = jnp.argsort(bits[P : 2 * P], stable=True)
-        uniform = (bits[2 * P :] >> 9).astype(jnp.float32) * np.float32(2.0**-23)  # in [0, 1)
-        take_mutant = (uniform < np.float32(self.cross_prob)).reshape(3 * P, D)
+        perm2 = jnp.argsort(bits[P:], stable=True)
+        column_bits = jax.vmap(lambda k: jax.random.bits(k, (3 * P,), jnp.uint32))(_column_keys(cross_key, D))
+        uniform = (column_bits.T >> 9).astype(jnp.float32) * np.float32(2.0**-23)  # (3P, D) in [0, 1)
+        take_mutant = uniform < np.float32(self.cross_prob)
         return perm1, perm2, take_mutant
 
     def tell(self, state: RevDEState, candidates: jax.Array, fitness: jax.Array) -> RevDEState:
@@ -262,6 +271,11 @@ class RevDE:
         )
 
 
+def _column_keys(key: jax.Array, num_columns: int) -> jax.Array:
+    """One key per parameter column: fold_in(key, j), the same for column j at any padded width."""
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(num_columns))
+
+
 # Module-level jitted entry points with the (hashable) strategy static, so compiled programs are cached
 # across calls instead of being rebuilt for every bound method.
 @functools.partial(jax.jit, static_argnums=0)
@@ -300,7 +314,8 @@ _fold_in_many = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
 def round_keys(key: jax.Array, num_generations: int) -> list[jax.Array]:
     """The key of each ask/tell round: round 0 (init) and rounds 1..G-1 (iterations), via fold_in.
 
-    Spelled out so that a caller driving init/ask/tell by hand reproduces `optimize` exactly.
+    Spelled out so that a caller driving init/ask/tell by hand (in float64, inside
+    `jax.enable_x64(True)`) reproduces `optimize` exactly.
     """
     return [jax.random.fold_in(key, g) for g in range(num_generations)]
 
@@ -309,47 +324,54 @@ def optimize(
     key: jax.Array,
     inherited: jax.Array,
     mask: jax.Array,
-    evaluate_fn: Callable[[jax.Array], jax.Array],
+    evaluate_fn: Callable[[np.ndarray], jax.Array | np.ndarray],
     strategy: RevDE | None = None,
 ) -> tuple[RevDEResult, RevDEState]:
-    """Learn one robot's brain: 10 ask/evaluate/tell rounds in a Python loop.
+    """Learn one robot's brain: 10 ask/evaluate/tell rounds in a Python loop, RevDE in float64.
 
-    `evaluate_fn(candidates (n, D)) -> fitness (n,)` runs on the host between jitted steps, so it may
-    call any batched simulator. Returns the result and the final state (assessment and non-finite
-    counts live there).
+    `evaluate_fn(candidates (n, D) float64 numpy) -> fitness (n,)` runs on the host between jitted
+    steps, outside the float64 scope, so it may call any batched simulator. Returns the result and the
+    final state (assessment and non-finite counts live there).
     """
-    inherited = jnp.asarray(inherited, dtype=float)
-    strategy = strategy if strategy is not None else RevDE(num_params=int(inherited.shape[-1]))
+    strategy = strategy if strategy is not None else RevDE(num_params=int(np.shape(inherited)[-1]))
     keys = round_keys(key, strategy.num_generations)
-    state, batch = _init(strategy, keys[0], inherited, jnp.asarray(mask))
-    state = _tell(strategy, state, batch, jnp.asarray(evaluate_fn(batch)))
-    for g in range(1, strategy.num_generations):
-        state, batch = _ask(strategy, state, keys[g])
-        state = _tell(strategy, state, batch, jnp.asarray(evaluate_fn(batch)))
-    return strategy.result(state), state
+    with jax.enable_x64(True):
+        state, batch = _init(strategy, keys[0], jnp.asarray(inherited, jnp.float64), jnp.asarray(mask))
+    for g in range(1, strategy.num_generations + 1):
+        fitness = evaluate_fn(np.asarray(batch))
+        with jax.enable_x64(True):
+            state = _tell(strategy, state, batch, jnp.asarray(fitness))
+            if g < strategy.num_generations:
+                state, batch = _ask(strategy, state, keys[g])
+    with jax.enable_x64(True):
+        return strategy.result(state), state
 
 
 def optimize_many(
     keys: jax.Array,
     inherited: jax.Array,
     mask: jax.Array,
-    evaluate_fn: Callable[[jax.Array], jax.Array],
+    evaluate_fn: Callable[[np.ndarray], jax.Array | np.ndarray],
     strategy: RevDE | None = None,
 ) -> tuple[RevDEResult, RevDEState]:
     """Learn B robots at once: the vmapped version of `optimize`, one batched evaluation per round.
 
     `keys` (B,), `inherited` (B, D), `mask` (B, D); `evaluate_fn(candidates (B, n, D)) -> (B, n)`.
-    Robot b gets exactly what `optimize(keys[b], inherited[b], mask[b], ...)` would give it.
+    Robot b gets exactly what `optimize(keys[b], inherited[b], mask[b], ...)` would give it, at any
+    padded width D.
     """
-    inherited = jnp.asarray(inherited, dtype=float)
-    mask = jnp.asarray(mask)
-    B = int(inherited.shape[0])
-    strategy = strategy if strategy is not None else RevDE(num_params=int(inherited.shape[-1]))
+    B = int(np.shape(inherited)[0])
+    strategy = strategy if strategy is not None else RevDE(num_params=int(np.shape(inherited)[-1]))
     chex.assert_shape(keys, (B,))
-    chex.assert_shape([inherited, mask], (B, strategy.num_params))
-    state, batch = _init_many(strategy, _fold_in_many(keys, 0), inherited, mask)
-    state = _tell_many(strategy, state, batch, jnp.asarray(evaluate_fn(batch)))
-    for g in range(1, strategy.num_generations):
-        state, batch = _ask_many(strategy, state, _fold_in_many(keys, g))
-        state = _tell_many(strategy, state, batch, jnp.asarray(evaluate_fn(batch)))
-    return jax.vmap(strategy.result)(state), state
+    chex.assert_shape([np.asarray(inherited), np.asarray(mask)], (B, strategy.num_params))
+    with jax.enable_x64(True):
+        inherited = jnp.asarray(inherited, jnp.float64)
+        state, batch = _init_many(strategy, _fold_in_many(keys, 0), inherited, jnp.asarray(mask))
+    for g in range(1, strategy.num_generations + 1):
+        fitness = evaluate_fn(np.asarray(batch))
+        with jax.enable_x64(True):
+            state = _tell_many(strategy, state, batch, jnp.asarray(fitness))
+            if g < strategy.num_generations:
+                state, batch = _ask_many(strategy, state, _fold_in_many(keys, g))
+    with jax.enable_x64(True):
+        return jax.vmap(strategy.result)(state), state

@@ -64,9 +64,9 @@ class IndividualRecord:
 
     individual_id: int  # unique within a run
     generation_born: int
-    parents: tuple[int, ...]  # () for generation 0, 1 (asexual) or 2 (sexual) parent ids
+    parents: tuple[int, ...]  # () for generation 0, else (first, second tournament winner)
     body_genome: str  # MultiNEAT serialization of the CPPN
-    brain_genotype: np.ndarray  # (BRAIN_SIZE,) float64 — the inherited (or learned, if Lamarckian) weights
+    brain_genotype: np.ndarray  # (BRAIN_SIZE,) float64 — the learned weights (SPEC §6), in every variant
     starting_fitness: float
     final_fitness: float
     num_hinges: int
