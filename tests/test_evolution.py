@@ -201,6 +201,39 @@ def test_same_seed_same_results_and_in_process_resume(tmp_path):
         s.close()
 
 
+def test_learning_does_not_depend_on_batch_mates():
+    # learners of every run in the process share one RevDE batch, padded to the widest brain; a robot
+    # learns the same alone as beside a wider one (so a run in a sweep equals the run alone)
+    import jax
+
+    from mjxevo.body import develop
+    from mjxevo.evolve.learning import LearnJob, learn
+
+    db, rng = G.innovation_database(), np.random.default_rng(3)
+    bodies = {}
+    for _ in range(40):
+        g = G.random_drifted_genome(rng, db, 30)
+        bodies.setdefault(brain_layout(develop(g)).num_params, g)
+    bodies.pop(0, None)
+    (narrow, g1), (wide, g2) = min(bodies.items()), max(bodies.items())
+    assert wide > narrow
+    brain = np.random.default_rng(4).normal(size=6762)
+
+    def individuals():
+        return [P.Individual(i, 1, (), g, develop(g), brain.copy()) for i, g in enumerate((g1, g2))]
+
+    cfg = _config()
+    alone, paired = individuals()[:1], individuals()
+    keys = [jax.random.key(11), jax.random.key(12)]
+    learn([LearnJob(i, k) for i, k in zip(alone, keys)], cfg.learning, FakeEngine(), "rotation", 1.0)
+    learn([LearnJob(i, k) for i, k in zip(paired, keys)], cfg.learning, FakeEngine(), "rotation", 1.0)
+    a, b = alone[0], paired[0]
+    assert a.final_fitness > a.starting_fitness
+    assert (a.starting_fitness, a.final_fitness) == (b.starting_fitness, b.final_fitness)
+    np.testing.assert_array_equal(a.saved_brain, b.saved_brain)
+    np.testing.assert_array_equal(a.learning_curve, b.learning_curve)
+
+
 def test_existing_output_needs_resume(tmp_path):
     cfg = _config(evolution={"population_size": 6, "offspring_size": 3, "generations": 1})
     s = _sweep(tmp_path, [(cfg, 0)])
