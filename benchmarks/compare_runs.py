@@ -1,0 +1,66 @@
+"""Compare the per-episode fitness of `bench_engine.py` results run on the same workload.
+
+    python benchmarks/compare_runs.py A.json B.json [C.json ...] --impl jax --out same.json
+
+Every file must hold the same workload (`workload_sha256`). For each pair of files it reports how many
+episodes got bit-identical fitness, the largest and median absolute difference and the Spearman rank
+correlation: the same program run in two processes on one card shows whether the engine is
+deterministic there (SPEC §0 row 18, issue 4 item 7).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import spearmanr
+
+
+def fitness_of(path: Path, impl: str) -> tuple[str, np.ndarray]:
+    data = json.loads(path.read_text())
+    runs = [r for r in data.get("engine_runs", []) if r.get("impl") == impl and "fitness" in r]
+    if not runs:
+        sys.exit(f"{path}: no engine run of impl {impl!r} with per-episode fitness")
+    return data["workload_sha256"], np.asarray(runs[0]["fitness"], np.float64).ravel()
+
+
+def compare(paths: list[Path], impl: str) -> dict:
+    loaded = {str(p): fitness_of(p, impl) for p in paths}
+    workloads = {w for w, _ in loaded.values()}
+    if len(workloads) != 1:
+        sys.exit(f"the files hold different workloads: {sorted(workloads)}")
+    pairs = []
+    for (a, (_, fa)), (b, (_, fb)) in itertools.combinations(loaded.items(), 2):
+        diff = np.abs(fa - fb)
+        pairs.append(
+            dict(a=a, b=b, episodes=int(fa.size), identical=int(np.sum(fa == fb)), max_abs_diff=float(diff.max()),
+                 median_abs_diff=float(np.median(diff)), spearman=float(spearmanr(fa, fb).statistic))
+        )
+    return dict(command=" ".join(sys.argv), impl=impl, workload_sha256=workloads.pop(), pairs=pairs)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("results", nargs="+", type=Path)
+    ap.add_argument("--impl", default="jax", choices=["jax", "warp"])
+    ap.add_argument("--out", type=Path)
+    a = ap.parse_args()
+    if len(a.results) < 2:
+        ap.error("give at least two result files")
+    report = compare(a.results, a.impl)
+    print("| a | b | identical | max abs diff | median abs diff | Spearman |\n|---|---|---|---|---|---|")
+    for p in report["pairs"]:
+        print(f"| {Path(p['a']).name} | {Path(p['b']).name} | {p['identical']} / {p['episodes']} | "
+              f"{p['max_abs_diff']:.3g} | {p['median_abs_diff']:.3g} | {p['spearman']:.3f} |")
+    if a.out:
+        tmp = a.out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(report, indent=1))
+        tmp.replace(a.out)
+
+
+if __name__ == "__main__":
+    main()
