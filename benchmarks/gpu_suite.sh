@@ -32,6 +32,10 @@ for s in $STEPS; do
         profile) run profile benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 256 ;;  # [~60 s]
         warp_step) run warp_step benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batches 256 4096 --duration 1 --impl jax warp ;;  # JAX vs MuJoCo Warp, tight template
         warp_graph) for g in JAX WARP_STAGED NONE; do MJXEVO_WARP_GRAPH_MODE=$g run warp_graph_$g benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batches 256 4096 --duration 1 --impl warp; done ;;  # Warp's CUDA-graph modes (default WARP)
+        determinism) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" run gen_det1 $GEN --impl jax --cpu-episodes 256
+                     XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" run gen_det2 $GEN --impl jax
+                     python3 benchmarks/compare_runs.py "$OUT"/gen_det1$TAG.json "$OUT"/gen_det2$TAG.json --impl jax --out "$OUT/determinism$TAG.json" ;;  # is MJX-JAX bitwise reproducible with XLA's deterministic ops, at what cost? [~200 s]
+        warp_warm) for g in WARP WARP_STAGED NONE; do MJXEVO_WARP_GRAPH_MODE=$g run warp_warm_$g $GEN --impl warp; done ;;  # Warp on a warm kernel cache failed in graph capture ("unknown stream"); which modes work?
         warp_sweep8) run warp_sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --impl warp ;;
         evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]
         warp_evolution) run warp_evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 --engine mjx-warp ;;
