@@ -19,6 +19,9 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_engine import _write  # noqa: E402
+
 
 def fitness_of(path: Path, impl: str) -> tuple[str, np.ndarray]:
     data = json.loads(path.read_text())
@@ -57,9 +60,7 @@ def main() -> None:
         print(f"| {Path(p['a']).name} | {Path(p['b']).name} | {p['identical']} / {p['episodes']} | "
               f"{p['max_abs_diff']:.3g} | {p['median_abs_diff']:.3g} | {p['spearman']:.3f} |")
     if a.out:
-        tmp = a.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(report, indent=1))
-        tmp.replace(a.out)
+        _write(a.out, report)
 
 
 if __name__ == "__main__":

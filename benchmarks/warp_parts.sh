@@ -6,12 +6,8 @@
 #
 # It drops what a GPU does not need (warp-clang.so, Warp's CPU compiler; examples; tests), packs the
 # rest as a 79 MB tar.xz and splits it so that call 1 carries .whl + .wpa (<= 64 MiB) and call 2 .wpb.
-# Git-ignored folders stay on a warm machine between back-to-back calls, so call 2 (within
-# idle_release_s of call 1) unpacks both parts:
-#
-#   cat .wpa/part.aa .wpb/part.ab | tee /tmp/w.tar.xz | md5sum; tar xJf /tmp/w.tar.xz -C /tmp/site
-#
-# and compares the digest with .wpb/md5.
+# Call 1 keeps its part on the warm machine and call 2 (within idle_release_s of call 1) joins,
+# checks (.wpb/md5) and unpacks both: `source benchmarks/device_env.sh` at the start of each call.
 set -euo pipefail
 VERSION=${VERSION:-1.18.0}  # the version mujoco-mjx[warp] 3.17 pins
 work=$(mktemp -d)
