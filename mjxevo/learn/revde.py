@@ -320,6 +320,21 @@ def round_keys(key: jax.Array, num_generations: int) -> list[jax.Array]:
     return [jax.random.fold_in(key, g) for g in range(num_generations)]
 
 
+def _learn(strategy: RevDE, init, ask, tell, result, round_key, inherited, mask, evaluate_fn):
+    """The G ask/evaluate/tell rounds of `optimize` and `optimize_many`: RevDE's steps in float64,
+    `evaluate_fn` between them outside that scope, on float64 numpy candidates."""
+    with jax.enable_x64(True):
+        state, batch = init(strategy, round_key(0), jnp.asarray(inherited, jnp.float64), jnp.asarray(mask))
+    for g in range(1, strategy.num_generations + 1):
+        fitness = evaluate_fn(np.asarray(batch))
+        with jax.enable_x64(True):
+            state = tell(strategy, state, batch, jnp.asarray(fitness))
+            if g < strategy.num_generations:
+                state, batch = ask(strategy, state, round_key(g))
+    with jax.enable_x64(True):
+        return result(state), state
+
+
 def optimize(
     key: jax.Array,
     inherited: jax.Array,
@@ -335,16 +350,7 @@ def optimize(
     """
     strategy = strategy if strategy is not None else RevDE(num_params=int(np.shape(inherited)[-1]))
     keys = round_keys(key, strategy.num_generations)
-    with jax.enable_x64(True):
-        state, batch = _init(strategy, keys[0], jnp.asarray(inherited, jnp.float64), jnp.asarray(mask))
-    for g in range(1, strategy.num_generations + 1):
-        fitness = evaluate_fn(np.asarray(batch))
-        with jax.enable_x64(True):
-            state = _tell(strategy, state, batch, jnp.asarray(fitness))
-            if g < strategy.num_generations:
-                state, batch = _ask(strategy, state, keys[g])
-    with jax.enable_x64(True):
-        return strategy.result(state), state
+    return _learn(strategy, _init, _ask, _tell, strategy.result, keys.__getitem__, inherited, mask, evaluate_fn)
 
 
 def optimize_many(
@@ -364,14 +370,5 @@ def optimize_many(
     strategy = strategy if strategy is not None else RevDE(num_params=int(np.shape(inherited)[-1]))
     chex.assert_shape(keys, (B,))
     chex.assert_shape([np.asarray(inherited), np.asarray(mask)], (B, strategy.num_params))
-    with jax.enable_x64(True):
-        inherited = jnp.asarray(inherited, jnp.float64)
-        state, batch = _init_many(strategy, _fold_in_many(keys, 0), inherited, jnp.asarray(mask))
-    for g in range(1, strategy.num_generations + 1):
-        fitness = evaluate_fn(np.asarray(batch))
-        with jax.enable_x64(True):
-            state = _tell_many(strategy, state, batch, jnp.asarray(fitness))
-            if g < strategy.num_generations:
-                state, batch = _ask_many(strategy, state, _fold_in_many(keys, g))
-    with jax.enable_x64(True):
-        return jax.vmap(strategy.result)(state), state
+    return _learn(strategy, _init_many, _ask_many, _tell_many, jax.vmap(strategy.result),
+                  lambda g: _fold_in_many(keys, g), inherited, mask, evaluate_fn)
