@@ -127,6 +127,39 @@ def _setup_warp(cache: Path | None) -> None:
     if cache is not None:  # read when Warp initialises (its first kernel launch)
         wp.config.kernel_cache_dir = str(cache / "warp")
     wp.config.quiet = True
+    count_external_streams(wp.Stream)
+
+
+def count_external_streams(stream_cls: type) -> None:
+    """Workaround for warp-lang 1.18's JAX FFI: each `wp.Stream(cuda_stream=h)` wrapper of JAX's
+    stream registers h in one native table and its `__del__` erases h, so an older wrapper that is
+    collected late (cyclic GC, or a cached CUDA graph letting go of it) after a newer one registered
+    h makes the next graph capture on h fail with "Warp error: unknown stream" (seen on an H200 when
+    Warp's kernels came from a warm cache). Wrappers are counted per handle and only the last one
+    unregisters it. Idempotent."""
+    if getattr(stream_cls, "_mjxevo_counted", False):
+        return
+    counts: dict[tuple[int, int], int] = {}
+    init, delete = stream_cls.__init__, stream_cls.__del__
+
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        if "cuda_stream" in kwargs and not self.owner and self.cuda_stream:
+            key = (id(self.device), int(self.cuda_stream))
+            counts[key] = counts.get(key, 0) + 1
+            self._mjxevo_key = key
+
+    def __del__(self):
+        key = self.__dict__.pop("_mjxevo_key", None)
+        if key is not None:
+            counts[key] -= 1
+            if counts[key] > 0:
+                return
+            del counts[key]
+        delete(self)
+
+    stream_cls.__init__, stream_cls.__del__ = __init__, __del__
+    stream_cls._mjxevo_counted = True
 
 
 def _sequential() -> bool:
