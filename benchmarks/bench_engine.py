@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
+import importlib.metadata
 import json
 import multiprocessing
 import os
@@ -175,6 +176,14 @@ def _write(path: Path, result: dict) -> None:
     tmp.replace(path)
 
 
+def warp_version() -> str | None:
+    """warp-lang's version, or None where it is not installed (MuJoCo Warp's runtime)."""
+    try:
+        return importlib.metadata.version("warp-lang")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
 def card() -> str:
     try:
         return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True, timeout=20).stdout.strip() or "cpu"
@@ -221,6 +230,7 @@ def main() -> None:
         "jax": jax.__version__,
         "jax_backend": jax.default_backend(),
         "mujoco": mujoco.__version__,
+        "warp": warp_version(),
         "host_cpus": os.cpu_count(),
         "python": platform.python_version(),
         "physics_preset": a.physics,

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write, card  # noqa: E402
+from bench_engine import _write, card, warp_version  # noqa: E402
 
 from mjxevo.config import load_experiment  # noqa: E402
 from mjxevo.evolve.run import Sweep, parse_seeds  # noqa: E402
@@ -50,6 +50,7 @@ def main() -> None:
         "backend": jax.default_backend(),
         "devices": [str(d) for d in jax.devices()],
         "mujoco": mujoco.__version__,
+        "warp": warp_version(),
         "runs": len(runs),
         "configs": [str(c) for c in a.configs],
         "engine": configs[0].engine,

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write, card, workload  # noqa: E402
+from bench_engine import _write, card, warp_version, workload  # noqa: E402
 
 from mjxevo.brain import cpg_network  # noqa: E402
 from mjxevo.config import PHYSICS_PRESETS, fast_physics, semantics  # noqa: E402
@@ -51,7 +51,7 @@ def main() -> None:
     base = fast_physics(a.task) if a.physics == "fast" else PHYSICS_PRESETS[a.physics]
     bodies, _, _ = workload(a.body + 1, 1, 0)
     body = bodies[a.body]
-    result = {"command": " ".join(sys.argv), "card": card(), "jax": jax.__version__, "mujoco": mujoco.__version__,
+    result = {"command": " ".join(sys.argv), "card": card(), "jax": jax.__version__, "mujoco": mujoco.__version__, "warp": warp_version(),
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "physics": dataclasses.asdict(base), "task": a.task,
               "duration": a.duration, "library": [a.max_hinges, a.slack], "body_hinges": body.num_hinges, "rows": []}
     library = TemplateLibrary.build(a.max_hinges, a.slack)
