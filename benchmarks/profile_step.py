@@ -4,9 +4,11 @@ MJX pipeline stage, and how busy the GPU is (kernel time over wall time).
     python benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 --out prof.json
 
 MJX names only some stages (`fwd_position`, `solve`, ...); the finer ones (kinematics, collision,
-make_constraint, ...) get a `jax.named_scope` here, in this process only, so that each kernel's XLA op
-path names the stage that emitted it. The profiler runs XLA without command buffers, so kernel launch
-costs show as they are. Writes the summary to `--out` and the Perfetto traces next to it
+make_constraint, ...) get a `jax.named_scope` here, in this process only. A kernel's trace event names
+only its HLO instruction (`hlo_op`, e.g. `input_reduce_fusion.1`), so the stage is read from that
+instruction's `op_name` metadata (JAX's name stack) in the compiled program's HLO text. Without a GPU
+(a check of the attribution, not a profile) XLA's CPU thunks stand in for kernels; they nest, so their
+times overlap. Writes the summary to `--out` and the Perfetto traces next to it
 (`<out stem>_traces/`).
 """
 
@@ -18,6 +20,7 @@ import functools
 import gzip
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -66,15 +69,34 @@ def stage_of(text: str) -> str:
     return "other"
 
 
-def summarize(trace_dir: Path, wall_s: float, steps: int) -> dict:
+_INSTRUCTION = re.compile(r'^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=.*?metadata=\{[^}]*op_name="([^"]*)"', re.M)
+
+
+def op_names(hlo_texts: list[str]) -> dict[str, str]:
+    """HLO instruction name -> its `op_name` metadata, over compiled modules. GPU kernels are named
+    after their fusion with dots as underscores, so both spellings are keys."""
+    out: dict[str, str] = {}
+    for text in hlo_texts:
+        for name, op in _INSTRUCTION.findall(text):
+            out.setdefault(name, op)
+            out.setdefault(name.replace(".", "_"), op)
+    return out
+
+
+def summarize(trace_dir: Path, wall_s: float, steps: int, names: dict[str, str] | None = None) -> dict:
     paths = sorted(trace_dir.rglob("perfetto_trace.json.gz"))
     if not paths:
         return {"error": f"no perfetto trace under {trace_dir}"}
     data = json.load(gzip.open(paths[-1]))
     events = data["traceEvents"] if isinstance(data, dict) else data
     procs = {e["pid"]: e.get("args", {}).get("name", "") for e in events if e.get("ph") == "M" and e.get("name") == "process_name"}
+    names = names or {}
     gpu = {pid for pid, name in procs.items() if "GPU" in name or "device" in name.lower()}
     kernels = [e for e in events if e.get("ph") == "X" and e.get("pid") in gpu and "dur" in e]
+    source = "gpu kernels"
+    if not kernels:  # no GPU: XLA's CPU thunks, to check the attribution
+        kernels = [e for e in events if e.get("ph") == "X" and "hlo_op" in (e.get("args") or {}) and "dur" in e]
+        source = "cpu thunks (nested, times overlap)"
     arg_keys = collections.Counter(k for e in kernels for k in (e.get("args") or {}))
     by_stage: dict[str, float] = collections.Counter()
     by_name: dict[str, float] = collections.Counter()
@@ -82,7 +104,8 @@ def summarize(trace_dir: Path, wall_s: float, steps: int) -> dict:
     spans = []
     for e in kernels:
         args = e.get("args") or {}
-        text = " ".join(str(args.get(k, "")) for k in ("tf_op", "long_name", "hlo_op", "name", "scope_range_id")) + " " + e["name"]
+        op = names.get(str(args.get("hlo_op", ""))) or names.get(e["name"], "")
+        text = " ".join(str(args.get(k, "")) for k in ("tf_op", "long_name", "name")) + " " + op
         st = stage_of(text)
         by_stage[st] += e["dur"]
         count[st] += 1
@@ -97,6 +120,8 @@ def summarize(trace_dir: Path, wall_s: float, steps: int) -> dict:
     total = sum(by_stage.values())
     return {
         "trace": str(paths[-1]),
+        "events": source,
+        "attributed_fraction": sum(1 for e in kernels if names.get(str((e.get("args") or {}).get("hlo_op", ""))) or names.get(e["name"])) / max(len(kernels), 1),
         "gpu_processes": [procs[p] for p in gpu],
         "kernels": len(kernels),
         "kernels_per_step": len(kernels) / max(steps, 1),
@@ -155,8 +180,9 @@ def main() -> None:
             eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])
             wall = time.perf_counter() - t0
         steps = (eng.stats.physics_steps - steps0) // b
+        names = op_names(eng.hlo_texts())
         row = {"batch": b, "steps": steps, "wall_s_unprofiled": plain, "step_us_unprofiled": 1e6 * plain / steps,
-               "wall_s_profiled": wall, **summarize(tdir, wall, steps)}
+               "wall_s_profiled": wall, **summarize(tdir, wall, steps, names)}
         result["rows"].append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "top_kernels_us"}), flush=True)
         _write(a.out, result)

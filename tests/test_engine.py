@@ -202,6 +202,9 @@ def assert_matches_cpu_runner(engine, body):
 
 def test_engine_matches_cpu_runner_schedule_and_fitness(engine, golden):
     assert_matches_cpu_runner(engine, golden)
+    # one optimised HLO module per compiled program, for benchmarks/profile_step.py
+    texts = engine.hlo_texts()
+    assert texts and all(t.startswith("HloModule") for t in texts)
 
 
 def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden):

@@ -248,6 +248,7 @@ class Engine:
         self._warmed: set[int] = set()  # templates whose MuJoCo Warp kernels are loaded
         self._warned_dropped = False
         self._traced: dict[tuple, object] = {}
+        self._compiled: dict[tuple, jax.stages.Compiled] = {}  # per program key, for `hlo_texts`
         self._placements: dict[tuple[str, int], Placement] = {}
         self._fits: dict[str, list[int]] = {}
 
@@ -296,6 +297,10 @@ class Engine:
         return merge_groups(fits, episodes, self.merge_below, self.library.size_key)
 
     # --- programs ---------------------------------------------------------------------------------
+    def hlo_texts(self) -> list[str]:
+        """Optimised HLO of every program compiled so far (profiling: kernel -> op name)."""
+        return [c.as_text() for c in self._compiled.values()]
+
     def _compile_missing(self, examples: dict[tuple, EpisodeBatch]) -> None:
         """Compile the programs not built yet. Each (template, task, duration) is traced once, with a
         symbolic episode count (`jax.export`), and loaded from the cache when a process traced it
@@ -326,7 +331,7 @@ class Engine:
             if isinstance(exported, jax.export.Exported):
                 try:
                     compiled = jax.jit(exported.call).lower(*jax.tree.leaves(examples[key])).compile()
-                    return key, (lambda batch, c=compiled: c(*jax.tree.leaves(batch))), time.perf_counter() - t1
+                    return key, (lambda batch, c=compiled: c(*jax.tree.leaves(batch))), compiled, time.perf_counter() - t1
                 except Exception as e:  # a backend that cannot specialise the symbolic trace
                     warnings.warn(f"mjxevo: traced program does not compile for {key[1]} episodes, tracing it directly "
                                   f"({type(e).__name__}: {e})", stacklevel=2)
@@ -335,12 +340,14 @@ class Engine:
             if self.impl == "warp":
                 data0 = warp_data(self.template_model(key[0]), key[1], self._warp_contacts())
                 compiled = jax.jit(exported).lower(examples[key], data0).compile()
-                return key, (lambda batch, c=compiled, d=data0: c(batch, d)), time.perf_counter() - t1
-            return key, jax.jit(exported).lower(examples[key]).compile(), time.perf_counter() - t1
+                return key, (lambda batch, c=compiled, d=data0: c(batch, d)), compiled, time.perf_counter() - t1
+            compiled = jax.jit(exported).lower(examples[key]).compile()
+            return key, compiled, compiled, time.perf_counter() - t1
 
         with ThreadPoolExecutor(max(1, min(workers, len(missing)))) as pool:
-            for key, compiled, dt in pool.map(build, missing):
-                self._programs[key] = compiled
+            for key, program, compiled, dt in pool.map(build, missing):
+                self._programs[key] = program
+                self._compiled[key] = compiled
                 self.stats.programs += 1
                 if self.verbose:
                     ti, bucket, task, duration = key
