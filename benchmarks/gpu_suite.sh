@@ -35,8 +35,9 @@ for s in $STEPS; do
         determinism) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" run gen_det1 $GEN --impl jax --cpu-episodes 256
                      XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" run gen_det2 $GEN --impl jax
                      python3 benchmarks/compare_runs.py "$OUT"/gen_det1$TAG.json "$OUT"/gen_det2$TAG.json --impl jax --out "$OUT/determinism$TAG.json" ;;  # is MJX-JAX bitwise reproducible with XLA's deterministic ops, at what cost? [~200 s]
-        warp_warm) run warp_cold $GEN --impl warp --cpu-episodes 256  # Warp on a cold, then a warm kernel cache (warm failed in graph capture before the
-                   run warp_warm $GEN --impl warp                         # stream-count workaround, engine.count_external_streams); same results twice?
+        warp_warm) WC=$(mktemp -d)  # Warp on a cold, then a warm cache of its own (warm failed in graph capture before the
+                   MJXEVO_CACHE_DIR=$WC run warp_cold $GEN --impl warp --cpu-episodes 256  # stream-count workaround,
+                   MJXEVO_CACHE_DIR=$WC run warp_warm $GEN --impl warp                     # engine.count_external_streams); same results twice?
                    python3 benchmarks/compare_runs.py "$OUT"/warp_cold$TAG.json "$OUT"/warp_warm$TAG.json --impl warp --out "$OUT/determinism_warp$TAG.json" ;;
         warp_sweep8) run warp_sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --impl warp ;;
         evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]

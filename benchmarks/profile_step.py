@@ -180,7 +180,7 @@ def main() -> None:
             eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])
             wall = time.perf_counter() - t0
         steps = (eng.stats.physics_steps - steps0) // b
-        names = op_names(eng.hlo_texts())
+        names = op_names([t for key, t in eng.hlo_texts().items() if key[1] == b])  # instruction names repeat across programs
         row = {"batch": b, "steps": steps, "wall_s_unprofiled": plain, "step_us_unprofiled": 1e6 * plain / steps,
                "wall_s_profiled": wall, **summarize(tdir, wall, steps, names)}
         result["rows"].append(row)

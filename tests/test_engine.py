@@ -204,7 +204,8 @@ def test_engine_matches_cpu_runner_schedule_and_fitness(engine, golden):
     assert_matches_cpu_runner(engine, golden)
     # one optimised HLO module per compiled program, for benchmarks/profile_step.py
     texts = engine.hlo_texts()
-    assert texts and all(t.startswith("HloModule") for t in texts)
+    assert texts and all(key[0] in range(len(engine.library.templates)) and t.startswith("HloModule") and "op_name=" in t
+                         for key, t in texts.items())
 
 
 def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden):
@@ -252,3 +253,44 @@ def test_advance_steps_exactly_n_times_with_known_trip_counts():
     jaxpr = jax.make_jaxpr(run)(jnp.int32(50))
     prims = [e.primitive.name for e in jaxpr.jaxpr.eqns]
     assert prims.count("scan") == 2 and "while" not in prims  # fixed-length loops only, none bounded by n
+
+
+def test_external_stream_stays_registered_until_its_last_wrapper_goes():
+    # warp-lang 1.18: every wp.Stream(cuda_stream=h) registers h natively and its __del__ erases
+    # it, so an old wrapper collected after a new one registered h broke graph capture on an H200
+    # ("unknown stream"). A fake native table stands in for the CUDA runtime (no warp needed).
+    from mjxevo.sim.engine import count_external_streams
+
+    table: set[int] = set()  # a map keyed by handle: registering twice leaves one entry
+    late: list = []  # a wrapper that the "GC" drops in the middle of the next register
+
+    class Stream:  # the shape of warp._src.context.Stream
+        def __init__(self, device=None, **kwargs):
+            self.device, self.owner = device, "cuda_stream" not in kwargs
+            self.cuda_stream = kwargs.get("cuda_stream", 99)
+            table.add(self.cuda_stream)
+            if late:
+                late.clear()  # the old wrapper goes after the native register, before __init__ returns
+
+        def __del__(self):
+            table.discard(self.cuda_stream)
+
+    count_external_streams(Stream)
+    patched = Stream.__init__
+    count_external_streams(Stream)  # idempotent: not wrapped twice
+    assert Stream.__init__ is patched
+    dev = object()
+    a, b = Stream(dev, cuda_stream=7), Stream(dev, cuda_stream=7)
+    owned = Stream(dev)
+    del a
+    assert 7 in table  # b still wraps it
+    del b
+    assert 7 not in table
+    late.append(Stream(dev, cuda_stream=7))
+    c = Stream(dev, cuda_stream=7)  # the old wrapper is collected during this register
+    assert not late and 7 in table
+    del c
+    assert table == {99}
+    del owned
+    assert table == set()
+

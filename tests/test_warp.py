@@ -56,35 +56,3 @@ def test_config_engine_mjx_warp_builds_a_warp_engine(tmp_path, monkeypatch):
     assert make_engine(dataclasses.replace(smoke, engine="mjx-warp")).impl == "warp"
     assert make_engine(dataclasses.replace(smoke, engine="mjx")).impl == "jax"
 
-
-def test_external_stream_stays_registered_until_its_last_wrapper_goes():
-    # warp-lang 1.18: every wp.Stream(cuda_stream=h) registers h natively and its __del__ erases
-    # it, so an old wrapper collected after a new one registered h broke graph capture on an H200
-    # ("unknown stream"). A fake native table stands in for the CUDA runtime here.
-    from mjxevo.sim.engine import count_external_streams
-
-    table: set[int] = set()  # a map keyed by handle: registering twice leaves one entry
-
-    class Stream:  # the shape of warp._src.context.Stream
-        def __init__(self, device=None, **kwargs):
-            self.device, self.owner = device, "cuda_stream" not in kwargs
-            self.cuda_stream = kwargs.get("cuda_stream", 99)
-            table.add(self.cuda_stream)
-
-        def __del__(self):
-            table.discard(self.cuda_stream)
-
-    count_external_streams(Stream)
-    count_external_streams(Stream)  # idempotent: no double counting
-    dev = object()
-    a, b = Stream(dev, cuda_stream=7), Stream(dev, cuda_stream=7)
-    owned = Stream(dev)
-    del a
-    assert 7 in table  # b still wraps it
-    del b
-    assert 7 not in table
-    c = Stream(dev, cuda_stream=7)
-    del c
-    assert table == {99}
-    del owned
-    assert table == set()

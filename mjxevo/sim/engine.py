@@ -22,6 +22,7 @@ import dataclasses
 import functools
 import hashlib
 import os
+import threading
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -132,31 +133,48 @@ def _setup_warp(cache: Path | None) -> None:
 
 def count_external_streams(stream_cls: type) -> None:
     """Workaround for warp-lang 1.18's JAX FFI: each `wp.Stream(cuda_stream=h)` wrapper of JAX's
-    stream registers h in one native table and its `__del__` erases h, so an older wrapper that is
-    collected late (cyclic GC, or a cached CUDA graph letting go of it) after a newer one registered
-    h makes the next graph capture on h fail with "Warp error: unknown stream" (seen on an H200 when
-    Warp's kernels came from a warm cache). Wrappers are counted per handle and only the last one
-    unregisters it. Idempotent."""
+    stream registers h in one native table (keyed by the handle) and its `__del__` erases h, so an
+    older wrapper collected late (cyclic GC, on any thread) after a newer one registered h makes the
+    next graph capture on h fail with "Warp error: unknown stream" (seen on an H200 when Warp's
+    kernels came from a warm cache). Wrappers are counted per handle, the count is raised before the
+    native register and changed under a lock, and only the last wrapper unregisters. Idempotent."""
     if getattr(stream_cls, "_mjxevo_counted", False):
         return
-    counts: dict[tuple[int, int], int] = {}
+    counts: dict[int, int] = {}
+    lock = threading.RLock()  # re-entrant: GC may run an old wrapper's __del__ inside a new __init__
     init, delete = stream_cls.__init__, stream_cls.__del__
 
+    @functools.wraps(init)
     def __init__(self, *args, **kwargs):
-        init(self, *args, **kwargs)
-        if "cuda_stream" in kwargs and not self.owner and self.cuda_stream:
-            key = (id(self.device), int(self.cuda_stream))
+        handle = kwargs.get("cuda_stream")
+        if not handle:  # streams Warp owns, and the null stream, which Warp never registers
+            return init(self, *args, **kwargs)
+        key = int(handle)
+        with lock:
             counts[key] = counts.get(key, 0) + 1
+            try:
+                init(self, *args, **kwargs)
+            except BaseException:
+                _release(key)
+                raise
             self._mjxevo_key = key
 
+    def _release(key: int) -> bool:
+        """Drop one wrapper of `key`; True when it was the last."""
+        counts[key] -= 1
+        if counts[key] > 0:
+            return False
+        del counts[key]
+        return True
+
+    @functools.wraps(delete)
     def __del__(self):
         key = self.__dict__.pop("_mjxevo_key", None)
-        if key is not None:
-            counts[key] -= 1
-            if counts[key] > 0:
-                return
-            del counts[key]
-        delete(self)
+        if key is None:
+            return delete(self)
+        with lock:
+            if _release(key):
+                delete(self)
 
     stream_cls.__init__, stream_cls.__del__ = __init__, __del__
     stream_cls._mjxevo_counted = True
@@ -297,9 +315,10 @@ class Engine:
         return merge_groups(fits, episodes, self.merge_below, self.library.size_key)
 
     # --- programs ---------------------------------------------------------------------------------
-    def hlo_texts(self) -> list[str]:
-        """Optimised HLO of every program compiled so far (profiling: kernel -> op name)."""
-        return [c.as_text() for c in self._compiled.values()]
+    def hlo_texts(self) -> dict[tuple, str]:
+        """Optimised HLO of every program compiled so far, by (template, bucket, task, duration);
+        for profiling (kernel -> op name)."""
+        return {key: c.as_text() for key, c in self._compiled.items()}
 
     def _compile_missing(self, examples: dict[tuple, EpisodeBatch]) -> None:
         """Compile the programs not built yet. Each (template, task, duration) is traced once, with a
@@ -325,7 +344,7 @@ class Engine:
                 self._traced[tkey] = exported
                 loaded[tkey] = from_cache
 
-        def build(key: tuple) -> tuple[tuple, object, float]:
+        def build(key: tuple) -> tuple[tuple, object, jax.stages.Compiled, float]:
             t1 = time.perf_counter()
             exported = self._traced[(key[0], *key[2:])]
             if isinstance(exported, jax.export.Exported):
