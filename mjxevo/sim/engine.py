@@ -156,6 +156,7 @@ def count_external_streams(stream_cls: type) -> None:
                 init(self, *args, **kwargs)
             except BaseException:
                 _release(key)
+                self.cuda_stream = None  # Warp's __del__ then leaves the handle to the other wrappers
                 raise
             self._mjxevo_key = key
 
