@@ -19,7 +19,7 @@ from bench_engine import _write, workload  # noqa: E402
 
 from mjxevo.sim import hinge_trees as ht  # noqa: E402
 from mjxevo.sim.engine import GPU_LIBRARY  # noqa: E402
-from mjxevo.sim.templates import Template, TemplateLibrary, _sample_boxes, merge_groups, node_boxes  # noqa: E402
+from mjxevo.sim.templates import Template, TemplateLibrary, _sample_boxes, merge_groups, node_boxes, widen_slots  # noqa: E402
 
 
 def shared_slots(lib: TemplateLibrary, sample_size: int = 3000, seed: int = 0) -> TemplateLibrary:
@@ -31,8 +31,7 @@ def shared_slots(lib: TemplateLibrary, sample_size: int = 3000, seed: int = 0) -
         slots = list(tpl.geom_slots)
         for tree, boxes in sample:
             if ht.embeds(tree, tpl.tree):
-                for u, v in enumerate(ht.embedding(tree, tpl.tree)):
-                    slots[v] = max(slots[v], boxes[u])
+                widen_slots(slots, tree, boxes, tpl.tree)
         widened.append(Template(tpl.tree, tuple(slots)))
     return TemplateLibrary(tuple(widened) + lib.templates[lib.num_tight :], lib.max_hinges, lib.slack, lib.num_tight)
 

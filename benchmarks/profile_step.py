@@ -102,9 +102,11 @@ def summarize(trace_dir: Path, wall_s: float, steps: int, names: dict[str, str] 
     by_name: dict[str, float] = collections.Counter()
     count: dict[str, int] = collections.Counter()
     spans = []
+    attributed = 0
     for e in kernels:
         args = e.get("args") or {}
         op = names.get(str(args.get("hlo_op", ""))) or names.get(e["name"], "")
+        attributed += bool(op)
         text = " ".join(str(args.get(k, "")) for k in ("tf_op", "long_name", "name")) + " " + op
         st = stage_of(text)
         by_stage[st] += e["dur"]
@@ -121,7 +123,7 @@ def summarize(trace_dir: Path, wall_s: float, steps: int, names: dict[str, str] 
     return {
         "trace": str(paths[-1]),
         "events": source,
-        "attributed_fraction": sum(1 for e in kernels if names.get(str((e.get("args") or {}).get("hlo_op", ""))) or names.get(e["name"])) / max(len(kernels), 1),
+        "attributed_fraction": attributed / max(len(kernels), 1),
         "gpu_processes": [procs[p] for p in gpu],
         "kernels": len(kernels),
         "kernels_per_step": len(kernels) / max(steps, 1),

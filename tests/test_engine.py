@@ -293,4 +293,3 @@ def test_external_stream_stays_registered_until_its_last_wrapper_goes():
     assert table == {99}
     del owned
     assert table == set()
-

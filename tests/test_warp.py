@@ -55,4 +55,3 @@ def test_config_engine_mjx_warp_builds_a_warp_engine(tmp_path, monkeypatch):
     smoke = load_experiment(Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml")
     assert make_engine(dataclasses.replace(smoke, engine="mjx-warp")).impl == "warp"
     assert make_engine(dataclasses.replace(smoke, engine="mjx")).impl == "jax"
-

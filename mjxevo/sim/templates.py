@@ -89,6 +89,13 @@ def max_boxes(t: ht.Tree, max_modules: int = ht.MAX_NON_CORE_MODULES) -> list[in
     ]
 
 
+def widen_slots(slots: list[int], tree: ht.Tree, boxes: Sequence[int], template_tree: ht.Tree) -> None:
+    """Raise a template's geom `slots` (per pre-order node, in place) to hold `boxes` (per pre-order
+    node of `tree`, which must embed in `template_tree`)."""
+    for u, v in enumerate(ht.embedding(tree, template_tree)):
+        slots[v] = max(slots[v], boxes[u])
+
+
 def tiered_cover(trees: Sequence[ht.Tree], max_hinges: int, slack: float) -> list[ht.Tree]:
     """Greedy cover in which a tree of h hinges only joins templates of at most
     min(max_hinges, h + max(1, ceil(slack * h))) hinges, so padding per robot stays bounded."""
@@ -159,15 +166,13 @@ class TemplateLibrary:
         wide = {t: [1] * ht.size(t) for t in tpl_trees}
         for t in trees:  # worst case over the trees each template serves
             tpl = bare[_smallest(t, bare)].tree
-            for u, v in enumerate(ht.embedding(t, tpl)):
-                wide[tpl][v] = max(wide[tpl][v], max_boxes(t)[u])
+            widen_slots(wide[tpl], t, max_boxes(t), tpl)
         tight = {t: [1] * ht.size(t) for t in tpl_trees}
         seen = set()
         for tree, boxes in _sample_boxes(sample_size, sample_seed):
             tpl = bare[_smallest(tree, bare)].tree
             seen.add(tpl)
-            for u, v in enumerate(ht.embedding(tree, tpl)):
-                tight[tpl][v] = max(tight[tpl][v], boxes[u])
+            widen_slots(tight[tpl], tree, boxes, tpl)
         tight_t = [Template(t, tuple(tight[t])) for t in tpl_trees if t in seen and tight[t] != wide[t]]
         wide_t = [Template(t, tuple(wide[t])) for t in tpl_trees]
         return TemplateLibrary(tuple(tight_t + wide_t), max_hinges, slack, len(tight_t))
