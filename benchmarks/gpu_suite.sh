@@ -40,6 +40,8 @@ for s in $STEPS; do
                    MJXEVO_CACHE_DIR=$WC run warp_warm $GEN --impl warp                     # engine.count_external_streams); same results twice?
                    python3 benchmarks/compare_runs.py "$OUT"/warp_cold$TAG.json "$OUT"/warp_warm$TAG.json --impl warp --out "$OUT/determinism_warp$TAG.json" ;;
         warp_sweep8) run warp_sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --impl warp ;;
+        warp_sweep80) run warp_sweep80 benchmarks/bench_engine.py --physics fast --runs 80 --duration 4 --impl warp --cpu-episodes 256 ;;  # issue 3's sweep-sized workload, 2 calls (the second: steady state) [~250 s]
+        sweep80) run sweep80 benchmarks/bench_engine.py --physics fast --runs 80 --duration 4 --impl jax --cpu-episodes 256 ;;
         evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]
         warp_evolution) run warp_evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 --engine mjx-warp ;;
         *) echo "unknown step $s" >&2; exit 2 ;;

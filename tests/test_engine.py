@@ -117,6 +117,22 @@ def test_batch_composition_does_not_change_results(engine, golden):
     assert not np.array_equal(mixed.fitness[0][:3], mixed.fitness[1])
 
 
+def test_chunks_of_a_group_run_pipelined_with_the_same_results(engine, golden, capsys, monkeypatch):
+    """More episodes than the largest bucket: the group runs as several programs, each batch built while
+    the previous runs; every row equals its result in a call of its own, and verbose mode reports each
+    program once."""
+    p = np.random.default_rng(7).normal(size=(19, cpg_network(golden).num_params))  # buckets (8,): 8 + 8 + 3
+    monkeypatch.setattr(engine, "verbose", True)
+    whole = engine.evaluate([golden], [p], "rotation", duration=1.0)
+    assert capsys.readouterr().out.count("[mjxevo] ran template") == 3
+    monkeypatch.setattr(engine, "verbose", False)
+    for rows in (slice(0, 8), slice(8, 16), slice(16, 19)):
+        alone = engine.evaluate([golden], [p[rows]], "rotation", duration=1.0)
+        np.testing.assert_array_equal(whole.fitness[0][rows], alone.fitness[0])
+        np.testing.assert_array_equal(whole.samples[0][rows], alone.samples[0])
+    assert engine.mjcf(golden) is engine.mjcf(dataclasses.replace(golden))  # cached per body, by value
+
+
 def test_robot_moves_alike_in_any_template_that_holds_it(engine, golden):
     """What group merging relies on: a larger template changes a robot's result only by float32 noise."""
     fits = engine.fitting(golden)

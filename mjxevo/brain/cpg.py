@@ -66,9 +66,10 @@ def weight_matrix(network: CpgNetwork, params: np.ndarray) -> np.ndarray:
 
 
 def rk4_map(w: np.ndarray, h: float = CONTROL_PERIOD) -> np.ndarray:
-    """M = I + hW + (hW)^2/2 + (hW)^3/6 + (hW)^4/24: one classical RK4 step of the linear ODE."""
+    """M = I + hW + (hW)^2/2 + (hW)^3/6 + (hW)^4/24: one classical RK4 step of the linear ODE
+    (of each matrix of a stack (..., 2n, 2n))."""
     a = h * np.asarray(w, dtype=np.float64)
-    eye = np.eye(a.shape[0])
+    eye = np.eye(a.shape[-1])
     a2 = a @ a
     return eye + a + a2 / 2 + a2 @ a / 6 + a2 @ a2 / 24
 

@@ -57,6 +57,9 @@ CPU_LIBRARY = (12, 0.34)
 # CUDA or CPU; needs warp-lang). MuJoCo Warp's contact pool holds WARP_CONTACTS per episode on average
 # when the physics has no max_contact_points.
 IMPLS = ("jax", "warp")
+# Bodies whose MJCF, template fit and placement an engine keeps (LRU): a sweep's learning rounds reuse
+# every newborn's ten times, but a long run meets tens of thousands of bodies.
+BODY_CACHE = 8192
 WARP_CONTACTS = 128
 
 
@@ -268,8 +271,10 @@ class Engine:
         self._warned_dropped = False
         self._traced: dict[tuple, object] = {}
         self._compiled: dict[tuple, jax.stages.Compiled] = {}  # per program key, for `hlo_texts`
-        self._placements: dict[tuple[str, int], Placement] = {}
-        self._fits: dict[str, list[int]] = {}
+        self._xml = functools.lru_cache(BODY_CACHE)(lambda body: mjcf(body, self.semantics, self.physics))
+        self._place = functools.lru_cache(BODY_CACHE)(
+            lambda body, template, xml: place(body, self.library, _LazyModels(self), self.semantics, self.physics, xml=xml, template=template))
+        self._fits = functools.lru_cache(BODY_CACHE)(lambda body: self.library.fitting(*node_boxes(body)[::2]))
 
     # --- templates and placement -----------------------------------------------------------------
     def template_model(self, index: int) -> mujoco.MjModel:
@@ -291,28 +296,25 @@ class Engine:
             self._mjx_models[index] = m
         return self._mjx_models[index]
 
+    def mjcf(self, body: Body) -> str:
+        """The body's MJCF under this engine's semantics and physics (cached)."""
+        return self._xml(body)
+
     def placement(self, body: Body, template: int | None = None, xml: str | None = None) -> Placement:
         """The body (whose MJCF is `xml`, if already built) in template `template` (default: the
         smallest that holds it)."""
-        xml = xml if xml is not None else mjcf(body, self.semantics, self.physics)
+        xml = xml if xml is not None else self.mjcf(body)
         if template is None:
-            template = self.fitting(body, xml)[0]
-        key = (xml, template)
-        if key not in self._placements:
-            self._placements[key] = place(body, self.library, _LazyModels(self), self.semantics, self.physics, xml=xml, template=template)
-        return self._placements[key]
+            template = self.fitting(body)[0]
+        return self._place(body, template, xml)
 
-    def fitting(self, body: Body, xml: str | None = None) -> list[int]:
+    def fitting(self, body: Body) -> list[int]:
         """Templates that hold the body, smallest first."""
-        xml = xml if xml is not None else mjcf(body, self.semantics, self.physics)
-        if xml not in self._fits:
-            tree, _, boxes = node_boxes(body)
-            self._fits[xml] = self.library.fitting(tree, boxes)
-        return self._fits[xml]
+        return self._fits(body)
 
-    def assign(self, bodies: Sequence[Body], episodes: Sequence[int], xmls: Sequence[str] | None = None) -> list[int]:
+    def assign(self, bodies: Sequence[Body], episodes: Sequence[int]) -> list[int]:
         """Template per body for one call (`templates.merge_groups` with this engine's `merge_below`)."""
-        fits = [self.fitting(b, x) for b, x in zip(bodies, xmls if xmls is not None else [None] * len(bodies))]
+        fits = [self.fitting(b) for b in bodies]
         return merge_groups(fits, episodes, self.merge_below, self.library.size_key)
 
     # --- programs ---------------------------------------------------------------------------------
@@ -452,41 +454,51 @@ class Engine:
         t0 = time.perf_counter()
         if templates is not None and len(templates) != len(bodies):
             raise ValueError(f"got {len(bodies)} bodies but {len(templates)} templates")
-        xmls = [mjcf(b, self.semantics, self.physics) for b in bodies]
-        choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params], xmls)
+        xmls = [self.mjcf(b) for b in bodies]
+        choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params])
         placements = [self.placement(b, t, x) for b, t, x in zip(bodies, choice, xmls)]
         self.stats.place_s += time.perf_counter() - t0
         groups: dict[int, list[tuple[int, int]]] = {}
-        mats: dict[tuple[int, int], np.ndarray] = {}
+        mats = []  # per body, (n_i, 2n, 2n) CPG maps
         for i, (body, pl, p) in enumerate(zip(bodies, placements, params)):
             net = cpg_network(body)
-            for j, row in enumerate(p):
-                mats[(i, j)] = rk4_map(weight_matrix(net, row))
-                groups.setdefault(pl.template, []).append((i, j))
+            mats.append(rk4_map(np.stack([weight_matrix(net, row) for row in p])) if len(p) else None)
+            groups.setdefault(pl.template, []).extend((i, j) for j in range(len(p)))
         fitness = [np.empty(len(p)) for p in params]
         samples = [np.empty((len(p), schedule.num_samples, 7)) for p in params]
-        work = []  # (program key, chunk, batch)
+        work = []  # (program key, chunk of (body, row) pairs)
         cap = self.buckets[-1]
         for ti, episodes in sorted(groups.items()):
-            H = self.library.templates[ti].num_hinges
             for start in range(0, len(episodes), cap):
                 chunk = episodes[start : start + cap]
-                bucket = self.bucket(len(chunk))
-                work.append(((ti, bucket, task, duration), chunk, self._batch(ti, H, chunk, bucket, placements, mats)))
-        self._compile_missing({key: batch for key, _, batch in work})
+                work.append(((ti, self.bucket(len(chunk)), task, duration), chunk))
+
+        def batch(n: int) -> EpisodeBatch:
+            (ti, bucket, *_), chunk = work[n]
+            return self._batch(ti, self.library.templates[ti].num_hinges, chunk, bucket, placements, mats)
+
+        first = {}  # missing program -> its first work item, whose batch is the compile example
+        for n, (key, _) in enumerate(work):
+            if key not in self._programs:
+                first.setdefault(key, n)
+        built = {n: batch(n) for n in first.values()}
+        self._compile_missing({key: built[n] for key, n in first.items()})
         t1 = time.perf_counter()
-        if self.verbose:  # one program at a time, timed
-            outputs = []
-            for key, chunk, batch in work:
-                t2 = time.perf_counter()
-                outputs.append(jax.block_until_ready(self._programs[key](batch)))
-                print(f"[mjxevo] ran template {key[0]} x {key[1]} episodes ({len(chunk)} real), {key[2]} {key[3]:g} s: "
-                      f"{time.perf_counter() - t2:.2f} s", flush=True)
-        else:
-            outputs = [self._programs[key](batch) for key, _, batch in work]  # async dispatch, then fetch
+        # Dispatch is asynchronous: each batch is built on the host while the device runs the previous.
+        outputs, done = [], 0.0
+        for n, (key, chunk) in enumerate(work):
+            outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
+            if self.verbose:  # timed as each finishes: device time when the device never waits for the host
+                for m in range(max(0, n - 1), n + (n == len(work) - 1)):
+                    jax.block_until_ready(outputs[m])
+                    now = time.perf_counter() - t1
+                    (ti, bucket, task_, dur), ch = work[m]
+                    print(f"[mjxevo] ran template {ti} x {bucket} episodes ({len(ch)} real), {task_} {dur:g} s: "
+                          f"{now - done:.2f} s (done at {now:.2f} s)", flush=True)
+                    done = now
         outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
         self.stats.run_s += time.perf_counter() - t1
-        for (key, chunk, _), (f, s, dropped) in zip(work, outputs):
+        for (key, chunk), (f, s, dropped) in zip(work, outputs):
             for k, (i, j) in enumerate(chunk):
                 fitness[i][j] = f[k]
                 samples[i][j] = s[k]
@@ -525,7 +537,7 @@ class Engine:
             pl = placements[i]
             n = pl.num_dofs
             idx = np.concatenate([np.arange(n), H + np.arange(n)])
-            cpg[e][np.ix_(idx, idx)] = mats[(i, j)]
+            cpg[e][np.ix_(idx, idx)] = mats[i][j]
             state[e, idx] = self.semantics.cpg_initial_state
             act[e, :n] = pl.dof_actuator[:n]
             joint[e, :n] = pl.dof_joint[:n]
