@@ -123,7 +123,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
         "nonfinite": s2["nonfinite"],
         "dropped": s2["dropped"],
-        "fitness_mean": float(np.mean([np.mean(f[np.isfinite(f)]) for f in res.fitness])),
+        "fitness_mean": float(np.mean([x for f in res.fitness for x in f[np.isfinite(f)]])),
         # equal digests across processes = run-to-run deterministic on this backend
         "fitness": [[float(x) for x in f] for f in res.fitness],
         "fitness_sha256": hashlib.sha256(np.concatenate([np.asarray(f, np.float64) for f in res.fitness]).tobytes()).hexdigest(),

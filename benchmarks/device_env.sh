@@ -6,12 +6,15 @@
 # keeps a carried first warp part (.wpa/, see warp_parts.sh) in /tmp, and unpacks warp-lang when the
 # second part (.wpb/) arrives in a later call on the same warm machine. Sets PYTHONPATH, unbuffered
 # output and a project-local cache (JAX, traces, Warp kernels) that survives back-to-back calls.
-for w in .whl/*.whl; do  # each carried wheel once per machine (trimesh: mjx imports it; not on every image)
-    [ -f "/tmp/site/.installed-${w##*/}" ] && continue
+# All carried wheels in one pip call, again whenever one is new on this machine: separate --target
+# installs of mujoco and mujoco_mjx would replace each other's mujoco/ folder. (trimesh: mjx imports
+# it; not on every device image.)
+new=0; for w in .whl/*.whl; do [ -f "$w" ] && [ ! -f "/tmp/site/.installed-${w##*/}" ] && new=1; done
+if [ "$new" = 1 ]; then
     python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
-        --target /tmp/site "$w" || return 1
-    touch "/tmp/site/.installed-${w##*/}"
-done
+        --target /tmp/site .whl/*.whl || return 1
+    for w in .whl/*.whl; do touch "/tmp/site/.installed-${w##*/}"; done
+fi
 [ -f .wpa/part.aa ] && cp .wpa/part.aa /tmp/warp.part.aa
 if [ -f .wpb/part.ab ] && [ ! -d /tmp/site/warp ]; then
     if [ -f /tmp/warp.part.aa ]; then

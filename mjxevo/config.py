@@ -136,7 +136,8 @@ PHYSICS_PRESETS: dict[str, Physics] = {
 }
 # MJX keeps the FAST_CONTACT_CAP deepest robot-floor contacts (of 4 per box, most of them far from the
 # floor): exact while at most that many are active; benchmarks/contacts.py saw at most 40 (rotation,
-# 750k steps) and 6.4x faster steps on an H100 (benchmarks/results/gpu_contact_cap_h100.json).
+# 750k steps) and 6.4x faster steps on an H100 (benchmarks/results/gpu_contact_cap_h100.json). Flat
+# 9-hinge bodies exceed it (82-84 at rest, README); MuJoCo Warp ignores it (engine.MAX_FLOOR_CONTACTS).
 FAST_CONTACT_CAP = 64
 PHYSICS_PRESETS["implicit4ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit4ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 PHYSICS_PRESETS["implicit1ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit1ms_floor"], max_contact_points=FAST_CONTACT_CAP)

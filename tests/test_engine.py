@@ -17,14 +17,14 @@ from mujoco import mjx
 
 from conftest import golden_body
 from mjxevo.body import ModuleType as T
-from mjxevo.body import build_body
+from mjxevo.body import Body, build_body
 from mjxevo.brain import cpg_network
 from mjxevo.config import FAST_CONTACT_CAP, Physics, fast_physics, semantics
 from mjxevo.model import mjcf
 from mjxevo.sim import hinge_trees as ht
 from mjxevo.sim.cpu import run_episode
 from mjxevo.sim import engine as engine_module
-from mjxevo.sim.engine import Engine
+from mjxevo.sim.engine import MAX_FLOOR_CONTACTS, Engine
 from mjxevo.sim.templates import TemplateLibrary, place, template_mjcf
 
 PHYS = Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False)
@@ -144,6 +144,29 @@ def test_robot_moves_alike_in_any_template_that_holds_it(engine, golden):
     large = engine.evaluate([golden], [p], "rotation", duration=1.0, templates=[big])
     np.testing.assert_allclose(large.samples[0], small.samples[0], atol=2e-4)
     np.testing.assert_allclose(large.fitness[0], small.fitness[0], atol=1e-3)
+
+
+def flat_chain() -> Body:
+    """A 9-hinge chain off the core's left slot that settles flat: 28 boxes, the most a body has
+    (a body of the sweep80 workload, benchmarks/results/sweep80_rotation_fast_warp_h200.json)."""
+    rots = [0, 1, 1, 1, 0, 0, 0, 0, 0]
+    return build_body([(T.CORE, -1, -1, 0)] + [(T.HINGE, i, 3 if i == 0 else 0, r) for i, r in enumerate(rots)])
+
+
+def test_floor_contacts_stay_within_the_room_warp_gets():
+    """engine.MAX_FLOOR_CONTACTS assumes at most 4 contacts per box and 28 boxes: C MuJoCo on the
+    flattest body settling never exceeds either, and exceeds the JAX cap (so that cap is lossy here)."""
+    body = flat_chain()
+    m = mujoco.MjModel.from_xml_string(mjcf(body, SEM, fast_physics("rotation")))
+    d = mujoco.MjData(m)
+    assert m.ngeom - 1 == 1 + 3 * 9  # floor + the most boxes of a 10-module body
+    most = 0
+    for _ in range(250):  # 1 s
+        mujoco.mj_step(m, d)
+        geoms = d.contact.geom[: d.ncon].ravel()
+        assert np.bincount(geoms[geoms > 0], minlength=m.ngeom).max(initial=0) <= 4
+        most = max(most, d.ncon)
+    assert FAST_CONTACT_CAP < most <= MAX_FLOOR_CONTACTS
 
 
 def test_contact_cap_is_exact_while_it_does_not_bind(library, golden):

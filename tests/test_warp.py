@@ -10,9 +10,10 @@ import pytest
 
 pytest.importorskip("warp")
 
-from test_engine import ACCURATE, SEM, assert_matches_cpu_runner  # noqa: E402
+from test_engine import ACCURATE, SEM, assert_matches_cpu_runner, flat_chain  # noqa: E402
 
 from mjxevo.brain import cpg_network  # noqa: E402
+from mjxevo.config import fast_physics  # noqa: E402
 from mjxevo.sim.engine import Engine  # noqa: E402
 from mjxevo.sim.templates import TemplateLibrary  # noqa: E402
 
@@ -29,10 +30,10 @@ def test_warp_engine_matches_cpu_runner(warp_engine, golden):
     assert np.ptp(res.samples[0][0][:, 0]) > 1e-3  # the robot did move
 
 
-def test_overflowing_contact_pool_scores_minus_inf(golden, tmp_path):
-    # A pool of 1 contact per episode: a robot resting on 4+ box corners overflows it at once.
-    tiny = dataclasses.replace(ACCURATE, max_contact_points=1)
-    eng = Engine(physics=tiny, semantics=SEM, library=TemplateLibrary.build(), buckets=(4,), cache_dir=tmp_path, impl="warp")
+def test_overflowing_contact_pool_scores_minus_inf(golden, tmp_path, monkeypatch):
+    # Room for 1 contact per episode: a robot resting on 4+ box corners overflows it at once.
+    monkeypatch.setattr(Engine, "_warp_contacts", lambda self: 1)
+    eng = Engine(physics=ACCURATE, semantics=SEM, library=TemplateLibrary.build(), buckets=(4,), cache_dir=tmp_path, impl="warp")
     p = np.random.default_rng(2).normal(size=(2, cpg_network(golden).num_params))
     with pytest.warns(UserWarning, match="dropped contacts"):
         res = eng.evaluate([golden], [p], "rotation", duration=0.4)
@@ -55,3 +56,14 @@ def test_config_engine_mjx_warp_builds_a_warp_engine(tmp_path, monkeypatch):
     smoke = load_experiment(Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml")
     assert make_engine(dataclasses.replace(smoke, engine="mjx-warp")).impl == "warp"
     assert make_engine(dataclasses.replace(smoke, engine="mjx")).impl == "jax"
+
+
+def test_flat_body_with_more_contacts_than_the_jax_cap_is_not_dropped(tmp_path):
+    """MuJoCo Warp ignores max_contact_points: a 9-hinge chain settling flat (84 contacts in C MuJoCo,
+    test_engine) must fit the room each episode gets (64 contacts' worth dropped it)."""
+    eng = Engine(physics=fast_physics("rotation"), semantics=SEM, library=TemplateLibrary.build(), buckets=(2,), cache_dir=tmp_path, impl="warp")
+    body = flat_chain()
+    p = np.random.default_rng(4).normal(size=(2, cpg_network(body).num_params))
+    res = eng.evaluate([body], [p], "rotation", duration=1.0)
+    assert eng.stats.dropped == 0
+    assert np.all(np.isfinite(res.fitness[0]))

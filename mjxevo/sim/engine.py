@@ -39,6 +39,7 @@ from mjxevo.body.tree import Body
 from mjxevo.brain.cpg import cpg_network, rk4_map, weight_matrix
 from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, semantics as make_semantics
 from mjxevo.model import mjcf
+from mjxevo.sim.hinge_trees import MAX_NON_CORE_MODULES
 from mjxevo.sim.rollout import WARP_DROPPED, EpisodeBatch, make_rollout, warp_data
 from mjxevo.sim.templates import Placement, TemplateLibrary, merge_groups, node_boxes, place, template_mjcf
 from mjxevo.sim.timing import episode_schedule
@@ -54,12 +55,17 @@ DEFAULT_GPU_MERGE_BELOW = 1024
 GPU_LIBRARY = (20, 10.0)
 CPU_LIBRARY = (12, 0.34)
 # MJX implementations: "jax" (MJX's JAX pipeline, any backend) and "warp" (MuJoCo Warp through MJX,
-# CUDA or CPU; needs warp-lang). MuJoCo Warp's contact pool holds WARP_CONTACTS per episode on average
-# when the physics has no max_contact_points.
+# CUDA or CPU; needs warp-lang).
 IMPLS = ("jax", "warp")
 # Bodies whose MJCF, template fit and placement an engine keeps (LRU): a sweep's learning rounds reuse
 # every newborn's ten times, but a long run meets tens of thousands of bodies.
 BODY_CACHE = 8192
+# MuJoCo Warp ignores max_contact_points: an episode with more contacts than its data has room for
+# is dropped (scored -inf), so its room is the worst case. Without self-collision that is
+# MAX_FLOOR_CONTACTS: MuJoCo's box-plane test returns up to 4 contacts, and a body of 10 modules has
+# at most 1 + 9 * 3 boxes (a hinge is 3). Flat 9-hinge bodies reach 84 (sweep80, H200). With
+# self-collision, WARP_CONTACTS, an allowance (overflow is still detected, counted and warned of).
+MAX_FLOOR_CONTACTS = 4 * (1 + 3 * MAX_NON_CORE_MODULES)
 WARP_CONTACTS = 128
 
 
@@ -402,9 +408,8 @@ class Engine:
                             sequential=_sequential() and self.impl == "jax")
 
     def _warp_contacts(self) -> int:
-        """Contacts per episode that MuJoCo Warp's pool holds on average: the profile's cap, else
-        WARP_CONTACTS."""
-        return self.physics.max_contact_points or WARP_CONTACTS
+        """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""
+        return max(WARP_CONTACTS, MAX_FLOOR_CONTACTS) if self.physics.self_collision else MAX_FLOOR_CONTACTS
 
     def _warm_warp(self, ti: int) -> None:
         """Load (JIT-compile or read from Warp's kernel cache) the template's MuJoCo Warp kernels now,
@@ -510,7 +515,7 @@ class Engine:
             if n_dropped and not self._warned_dropped:
                 self._warned_dropped = True
                 warnings.warn(f"mjxevo: MuJoCo Warp dropped contacts or constraint rows in {n_dropped} "
-                              f"episodes (scored -inf); raise physics.max_contact_points", stacklevel=2)
+                              f"episodes (scored -inf); raise engine.MAX_FLOOR_CONTACTS (WARP_CONTACTS with self-collision)", stacklevel=2)
             self.stats.physics_steps += len(chunk) * schedule.num_steps
             self.stats.sim_seconds += len(chunk) * duration
         return EngineResult(fitness, samples)

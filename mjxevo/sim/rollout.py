@@ -81,9 +81,9 @@ WARP_DROPPED = 1 | 2 | 4 | 8 | 16  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, C
 
 
 def warp_data(model: mujoco.MjModel, episodes: int, contacts: int) -> mjx.Data:
-    """Initial MuJoCo Warp data for a batch: a contact pool of `contacts` per episode on average
-    (shared by the batch) and room for every one of them in each episode's constraint rows
-    (pyramidal cone, condim 3: 4 rows a contact) plus two limit rows per joint."""
+    """Initial MuJoCo Warp data for a batch: a contact pool of `contacts` per episode (shared by the
+    batch) and room for as many in each episode's constraint rows (pyramidal cone, condim 3: 4 rows a
+    contact) plus two limit rows per joint."""
     njmax = 4 * contacts + 2 * model.njnt
     return mjx.make_data(model, impl="warp", naconmax=episodes * contacts, njmax=njmax)
 
