@@ -254,7 +254,8 @@ def main() -> None:
             print("engine:", json.dumps({k: v for k, v in runs[-1].items() if k != "fitness"}), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs
-        result["engine"] = max(runs, key=lambda r: r["sim_s_per_s"])
+        best = max(runs, key=lambda r: r["sim_s_per_s"])  # its fitness stays in engine_runs only
+        result["engine"] = {k: v for k, v in best.items() if k != "fitness"}
     if a.cpu_episodes:
         result["cpu"] = cpu_baseline(texts, params, a.task, physics, duration, a.cpu_episodes, a.cpu_workers)
         print("cpu:", json.dumps({k: v for k, v in result["cpu"].items() if k not in ("pairs", "fitness")}), flush=True)
