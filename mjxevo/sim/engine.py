@@ -278,8 +278,8 @@ class Engine:
         self._traced: dict[tuple, object] = {}
         self._compiled: dict[tuple, jax.stages.Compiled] = {}  # per program key, for `hlo_texts`
         self._xml = functools.lru_cache(BODY_CACHE)(lambda body: mjcf(body, self.semantics, self.physics))
-        self._place = functools.lru_cache(BODY_CACHE)(
-            lambda body, template, xml: place(body, self.library, _LazyModels(self), self.semantics, self.physics, xml=xml, template=template))
+        self._place = functools.lru_cache(BODY_CACHE)(lambda body, template: place(
+            body, self.library, _LazyModels(self), self.semantics, self.physics, xml=self.mjcf(body), template=template))
         self._fits = functools.lru_cache(BODY_CACHE)(lambda body: self.library.fitting(*node_boxes(body)[::2]))
 
     # --- templates and placement -----------------------------------------------------------------
@@ -306,13 +306,9 @@ class Engine:
         """The body's MJCF under this engine's semantics and physics (cached)."""
         return self._xml(body)
 
-    def placement(self, body: Body, template: int | None = None, xml: str | None = None) -> Placement:
-        """The body (whose MJCF is `xml`, if already built) in template `template` (default: the
-        smallest that holds it)."""
-        xml = xml if xml is not None else self.mjcf(body)
-        if template is None:
-            template = self.fitting(body)[0]
-        return self._place(body, template, xml)
+    def placement(self, body: Body, template: int | None = None) -> Placement:
+        """The body in template `template` (default: the smallest that holds it)."""
+        return self._place(body, self.fitting(body)[0] if template is None else template)
 
     def fitting(self, body: Body) -> list[int]:
         """Templates that hold the body, smallest first."""
@@ -459,9 +455,8 @@ class Engine:
         t0 = time.perf_counter()
         if templates is not None and len(templates) != len(bodies):
             raise ValueError(f"got {len(bodies)} bodies but {len(templates)} templates")
-        xmls = [self.mjcf(b) for b in bodies]
         choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params])
-        placements = [self.placement(b, t, x) for b, t, x in zip(bodies, choice, xmls)]
+        placements = [self.placement(b, t) for b, t in zip(bodies, choice)]
         self.stats.place_s += time.perf_counter() - t0
         groups: dict[int, list[tuple[int, int]]] = {}
         mats = []  # per body, (n_i, 2n, 2n) CPG maps
@@ -480,7 +475,16 @@ class Engine:
 
         def batch(n: int) -> EpisodeBatch:
             (ti, bucket, *_), chunk = work[n]
-            return self._batch(ti, self.library.templates[ti].num_hinges, chunk, bucket, placements, mats)
+            return self._batch(ti, chunk, bucket, placements, mats)
+
+        def report(n: int) -> None:  # verbose: wait for program n, print when it finished
+            nonlocal done
+            jax.block_until_ready(outputs[n])
+            now = time.perf_counter() - t1
+            (ti, bucket, *_), chunk = work[n]
+            print(f"[mjxevo] ran template {ti} x {bucket} episodes ({len(chunk)} real), {task} {duration:g} s: "
+                  f"{now - done:.2f} s (done at {now:.2f} s)", flush=True)
+            done = now
 
         first = {}  # missing program -> its first work item, whose batch is the compile example
         for n, (key, _) in enumerate(work):
@@ -490,17 +494,14 @@ class Engine:
         self._compile_missing({key: built[n] for key, n in first.items()})
         t1 = time.perf_counter()
         # Dispatch is asynchronous: each batch is built on the host while the device runs the previous.
+        # Verbose timing waits for a program only once the next is queued, so the device stays busy.
         outputs, done = [], 0.0
-        for n, (key, chunk) in enumerate(work):
+        for n, (key, _) in enumerate(work):
             outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
-            if self.verbose:  # timed as each finishes: device time when the device never waits for the host
-                for m in range(max(0, n - 1), n + (n == len(work) - 1)):
-                    jax.block_until_ready(outputs[m])
-                    now = time.perf_counter() - t1
-                    (ti, bucket, task_, dur), ch = work[m]
-                    print(f"[mjxevo] ran template {ti} x {bucket} episodes ({len(ch)} real), {task_} {dur:g} s: "
-                          f"{now - done:.2f} s (done at {now:.2f} s)", flush=True)
-                    done = now
+            if self.verbose and n:
+                report(n - 1)
+        if self.verbose and work:
+            report(len(work) - 1)
         outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
         self.stats.run_s += time.perf_counter() - t1
         for (key, chunk), (f, s, dropped) in zip(work, outputs):
@@ -520,7 +521,8 @@ class Engine:
             self.stats.sim_seconds += len(chunk) * duration
         return EngineResult(fitness, samples)
 
-    def _batch(self, ti, H, chunk, bucket, placements, mats) -> EpisodeBatch:
+    def _batch(self, ti, chunk, bucket, placements, mats) -> EpisodeBatch:
+        H = self.library.templates[ti].num_hinges
         n_act = self.template_model(ti).nu
         E = bucket
         rows = chunk + [chunk[0]] * (E - len(chunk))  # pad with copies; results discarded
