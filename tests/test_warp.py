@@ -3,6 +3,7 @@ MuJoCo like the JAX implementation does (same tolerances as test_engine), and an
 pool overflows is scored -inf and counted instead of silently losing contacts.
 """
 
+import ctypes
 import dataclasses
 
 import numpy as np
@@ -67,3 +68,16 @@ def test_flat_body_with_more_contacts_than_the_jax_cap_is_not_dropped(tmp_path):
     res = eng.evaluate([body], [p], "rotation", duration=1.0)
     assert eng.stats.dropped == 0
     assert np.all(np.isfinite(res.fitness[0]))
+
+
+def test_kernel_warm_up_with_self_collision_does_not_overflow(tmp_path, capfd):
+    """The warm-up step runs the unplaced template, whose parked geoms overlap in many places once
+    self-collision is on (reference profile; C MuJoCo: 1,180 contacts in this template): its data
+    must have room for them, or Warp prints an overflow warning that no episode caused (seen on an
+    H100)."""
+    eng = Engine(library=TemplateLibrary.build(12, 0.34), buckets=(2,), cache_dir=tmp_path, impl="warp")
+    assert eng.physics.self_collision and eng.physics.max_contact_points is None
+    capfd.readouterr()
+    eng._warm_warp(3)
+    ctypes.CDLL(None).fflush(None)  # Warp's CPU kernels printf through C stdio's buffer
+    assert "overflow" not in capfd.readouterr().out

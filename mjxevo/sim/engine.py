@@ -412,7 +412,13 @@ class Engine:
         with one step of one episode, so that compile time is not counted as run time."""
         t = time.perf_counter()
         m = self._mjx_model(ti)
-        d = warp_data(self.template_model(ti), 1, self._warp_contacts())
+        c = self.template_model(ti)
+        # The unplaced template's parked geoms overlap: with self-collision they touch in over 1,000
+        # places, which would overflow an episode's room and print Warp's warning. Room is not a kernel
+        # constant, so sizing it to C MuJoCo's count loads the same kernels.
+        probe = mujoco.MjData(c)
+        mujoco.mj_forward(c, probe)
+        d = warp_data(c, 1, max(self._warp_contacts(), probe.ncon))
         jax.block_until_ready(jax.jit(mjx.step)(m, d))
         self._warmed.add(ti)
         if self.verbose:
@@ -494,10 +500,14 @@ class Engine:
         self._compile_missing({key: built[n] for key, n in first.items()})
         t1 = time.perf_counter()
         # Dispatch is asynchronous: each batch is built on the host while the device runs the previous.
-        # Verbose timing waits for a program only once the next is queued, so the device stays busy.
+        # Verbose timing waits for a program only once the next is queued, so the device stays busy;
+        # each line is the time since the previous program finished (the first: since it was queued),
+        # so it includes host work that the device waited for.
         outputs, done = [], 0.0
         for n, (key, _) in enumerate(work):
             outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
+            if n == 0:
+                done = time.perf_counter() - t1
             if self.verbose and n:
                 report(n - 1)
         if self.verbose and work:
