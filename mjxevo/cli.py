@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjxevo.config import PROFILES, TASKS, ConfigError, Physics, load_episode_config, semantics
+from mjxevo.config import ENGINES, PROFILES, TASKS, ConfigError, Physics, load_episode_config, semantics
 
 
 def _add_genome_args(p: argparse.ArgumentParser) -> None:
@@ -117,7 +117,7 @@ def _atomic_write(path: Path, text: str) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     from mjxevo.config import load_experiment
 
-    config = load_experiment(args.config)
+    config = _with_engine(load_experiment(args.config), args.engine)
     out = args.out if args.out is not None else Path("runs") / f"{config.name}-seed{args.seed}"
     return _sweep([(config, args.seed)], out, args)
 
@@ -126,10 +126,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from mjxevo.config import load_experiment
     from mjxevo.evolve.run import parse_seeds
 
-    configs = [load_experiment(c) for c in args.configs]
+    configs = [_with_engine(load_experiment(c), args.engine) for c in args.configs]
     seeds = parse_seeds(args.seeds)
     out = args.out if args.out is not None else Path("runs") / "sweep"
     return _sweep([(c, s) for c in configs for s in seeds], out, args)
+
+
+def _with_engine(config, engine: str | None):
+    """The config with its engine replaced (--engine): the paper configs say `mjx`, a GPU machine with
+    warp-lang runs them faster on `mjx-warp`. The run's stored config records the engine used, so a
+    resume with another engine is refused."""
+    return config if engine is None else dataclasses.replace(config, engine=engine)
 
 
 def _sweep(runs, out: Path, args: argparse.Namespace) -> int:
@@ -154,6 +161,8 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--verbose", action="store_true", help="report compilations")
+    p.add_argument("--engine", choices=ENGINES, default=None,
+                   help="override the configs' engine: mjx (MJX on JAX), mjx-warp (MJX on MuJoCo Warp, needs mjxevo[warp]; fastest on a GPU), cpu (C MuJoCo)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -422,5 +422,8 @@ def experiment_from_mapping(data: Mapping[str, Any], where: str) -> ExperimentCo
         raise ConfigError(f"{where}: {e}") from None
 
 
+ENGINES: tuple[str, ...] = typing.get_args(typing.get_type_hints(ExperimentConfig)["engine"])
+
+
 def load_experiment(path: str | Path) -> ExperimentConfig:
     return experiment_from_mapping(load_yaml(path), str(path))

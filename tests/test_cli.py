@@ -88,3 +88,27 @@ def test_help_on_every_command(capsys):
             main(argv)
         assert info.value.code == 0
         assert "usage" in capsys.readouterr().out
+
+
+def test_run_engine_override_is_recorded_and_guards_resume(capsys, tmp_path):
+    """`--engine` replaces the config's engine; the stored config says which ran, so resuming with
+    another engine is refused with the differing key named."""
+    from pathlib import Path
+
+    from mjxevo.store.db import ResultsDB
+
+    smoke = (Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml").read_text()
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(smoke.replace("engine: cpu", "engine: mjx").replace("generations: 2", "generations: 1")
+                   .replace("population_size: 6", "population_size: 3").replace("offspring_size: 3", "offspring_size: 1"))
+    out = tmp_path / "out"
+    rc, stdout, _ = _run(capsys, "run", str(cfg), "--out", str(out), "--engine", "cpu", "--quiet")
+    assert rc == 0 and "best_final_fitness" in stdout
+    db = ResultsDB(out / "results.sqlite")
+    assert [r["config"]["engine"] for r in db.runs()] == ["cpu"]
+    db.close()
+    rc, _, err = _run(capsys, "run", str(cfg), "--out", str(out), "--engine", "mjx", "--resume", "--quiet")
+    assert rc == 2 and "different config" in err and "engine" in err
+    with pytest.raises(SystemExit):
+        main(["sweep", str(cfg), "--engine", "gpu"])
+    assert "invalid choice" in capsys.readouterr().err
