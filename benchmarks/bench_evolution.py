@@ -3,8 +3,10 @@
     python benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --seeds 0 --generations 2 --out one.json
     python benchmarks/bench_evolution.py configs/paper/reference/*.yaml --seeds 0-1 --generations 2 --out sweep.json
 
-Generation 0 learns the 50 initial robots, later generations 25 children each; the estimate of a full
-run is t(gen 0) + 29 * t(gen 1) (compile time is reported separately, it is paid once per process).
+Generation 0 learns the 50 initial robots, later generations 25 children each. The estimate of a full
+run is t(gen 0) + 29 * (t(gen 1) - c(gen 1)) + c(gen 1), where c is the compile time within a
+generation: a later generation mostly reuses compiled programs, so generation 1's compile is counted
+once (and generation 0's is in t(gen 0)). `estimated_full_run_s_without_compile` drops all of it.
 """
 
 from __future__ import annotations
@@ -57,18 +59,22 @@ def main() -> None:
         "generations": [],
     }
     gens = configs[0].evolution.generations
+    compiled = 0.0
     for g in range(a.generations):
         t0 = time.perf_counter()
         stats = sweep.step()
-        result["generations"].append({"generation": g, "wall_s": time.perf_counter() - t0, **stats})
-        print(json.dumps(result["generations"][-1]), flush=True)
+        wall = time.perf_counter() - t0
         engines = {str(k[0]): dataclasses.asdict(e.stats) for k, e in sweep.engines.items()}
         result["engines"] = engines
         result["compile_s"] = sum(e["compile_s"] for e in engines.values())
+        result["generations"].append({"generation": g, "wall_s": wall, "compile_s": result["compile_s"] - compiled, **stats})
+        compiled = result["compile_s"]
+        print(json.dumps(result["generations"][-1]), flush=True)
         times = [t["wall_s"] for t in result["generations"]]
         if len(times) >= 2:  # gen 0 learns 50 robots, every later one 25
-            result["estimated_full_run_s"] = times[0] + (gens - 1) * times[1]
-            result["estimated_full_run_s_without_compile"] = result["estimated_full_run_s"] - result["compile_s"]
+            c0, c1 = (t["compile_s"] for t in result["generations"][:2])
+            result["estimated_full_run_s"] = times[0] + (gens - 1) * (times[1] - c1) + c1
+            result["estimated_full_run_s_without_compile"] = times[0] - c0 + (gens - 1) * (times[1] - c1)
         _write(a.out, result)  # after every generation, so a killed benchmark keeps its figures
     sweep.close()
     if len(times) < 2:

@@ -44,6 +44,9 @@ for s in $STEPS; do
         sweep80) run sweep80 benchmarks/bench_engine.py --physics fast --runs 80 --duration 4 --impl jax --cpu-episodes 256 ;;
         evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]
         warp_evolution) run warp_evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 --engine mjx-warp ;;
+        warp_evolution2) run warp_evolution2 benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 2 --engine mjx-warp ;;  # one paper run's estimate [H100: ~290 s warm, ~340 cold]
+        warp_evolution_sweep) run warp_evolution_sweep benchmarks/bench_evolution.py configs/paper/reference/rotation-*.yaml --seeds 0-1 --generations 2 --engine mjx-warp ;;  # the 4 rotation conditions x 2 seeds in one process [~350 s?]
+        warp_navigation_round) run warp_navigation_round benchmarks/bench_engine.py --physics fast --task navigation --runs 4 --duration 60 --once --impl warp --cpu-episodes 64 ;;  # one RevDE round of 4 navigation runs (60 s at 1 ms) [~200 s?]
         *) echo "unknown step $s" >&2; exit 2 ;;
     esac
 done
