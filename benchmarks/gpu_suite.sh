@@ -43,7 +43,7 @@ for s in $STEPS; do
         warp_sweep8) run warp_sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --impl warp ;;
         warp_sweep80) run warp_sweep80 benchmarks/bench_engine.py --physics fast --runs 80 --duration 4 --impl warp --cpu-episodes 256 ;;  # issue 3's sweep-sized workload, 2 calls (the second: steady state) [~250 s]
         sweep80) run sweep80 benchmarks/bench_engine.py --physics fast --runs 80 --duration 4 --impl jax --cpu-episodes 256 ;;
-        evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 ;;  # [~6 min]
+        evolution) run evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 --engine mjx ;;  # [~6 min]
         warp_evolution) run warp_evolution benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 1 --engine mjx-warp ;;
         warp_evolution2) run warp_evolution2 benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 2 --engine mjx-warp ;;  # one paper run's estimate [H100: ~290 s warm, ~340 cold]
         warp_evolution_sweep) run warp_evolution_sweep benchmarks/bench_evolution.py configs/paper/reference/rotation-*.yaml --seeds 0-1 --generations 2 --engine mjx-warp ;;  # the 4 rotation conditions x 2 seeds in one process [~350 s?]

@@ -209,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, ValueError, OSError) as e:
+    except (ConfigError, ValueError, OSError, ImportError) as e:  # ImportError: an engine whose extra is not installed
         print(f"mjxevo {args.command}: error: {e}", file=sys.stderr)
         return 2
 

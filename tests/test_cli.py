@@ -112,3 +112,17 @@ def test_run_engine_override_is_recorded_and_guards_resume(capsys, tmp_path):
     with pytest.raises(SystemExit):
         main(["sweep", str(cfg), "--engine", "gpu"])
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_engine_without_its_extra_exits_2_with_the_install_hint(capsys, tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from mjxevo.sim import engine
+
+    def no_warp(*args, **kwargs):
+        raise ImportError("engine impl 'warp' needs warp-lang (pip install 'mjxevo[warp]')")
+
+    monkeypatch.setattr(engine, "Engine", no_warp)
+    cfg = Path(__file__).resolve().parents[1] / "configs" / "paper" / "reference" / "rotation-sexual-lamarckian.yaml"
+    rc, _, err = _run(capsys, "run", str(cfg), "--out", str(tmp_path / "out"), "--quiet")
+    assert rc == 2 and "mjxevo[warp]" in err

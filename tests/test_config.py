@@ -119,6 +119,7 @@ def test_experiment_configs_ship_for_all_conditions():
             assert (c.evolution.population_size, c.evolution.offspring_size, c.evolution.generations) == (50, 25, 30)
             assert c.learning.assessments == 280
             assert c.physics_preset == f"fast_{c.task}"
+            assert c.engine == "mjx-warp"  # the implementation that met issue 3's targets on an H100
             seen.add((profile, c.task, c.brain_reproduction, c.inheritance))
     assert len(seen) == 16
     smoke = load_experiment(root / "smoke.yaml")

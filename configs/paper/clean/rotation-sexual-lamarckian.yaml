@@ -6,7 +6,7 @@ task: rotation
 brain_reproduction: sexual
 inheritance: lamarckian
 physics: fast
-engine: mjx
+engine: mjx-warp  # MuJoCo Warp through MJX (mjxevo[warp]); --engine mjx or cpu overrides
 evolution:
   population_size: 50
   offspring_size: 25
