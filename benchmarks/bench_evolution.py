@@ -6,7 +6,9 @@
 Generation 0 learns the 50 initial robots, later generations 25 children each. The estimate of a full
 run is t(gen 0) + 29 * (t(gen 1) - c(gen 1)) + c(gen 1), where c is the compile time within a
 generation: a later generation mostly reuses compiled programs, so generation 1's compile is counted
-once (and generation 0's is in t(gen 0)). `estimated_full_run_s_without_compile` drops all of it.
+once (and generation 0's is in t(gen 0)). Later generations may still meet a new template or bucket
+and compile it (seconds each on a warm cache), which the estimate leaves out.
+`estimated_full_run_s_without_compile` drops all compile time.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_engine import _write, card, warp_version  # noqa: E402
 
-from mjxevo.config import load_experiment  # noqa: E402
+from mjxevo.config import ENGINES, load_experiment  # noqa: E402
 from mjxevo.evolve.run import Sweep, parse_seeds  # noqa: E402
 
 
@@ -31,7 +33,7 @@ def main() -> None:
     p.add_argument("configs", nargs="+", type=Path)
     p.add_argument("--seeds", default="0")
     p.add_argument("--generations", type=int, default=2, help="generations to time (2 for an estimate)")
-    p.add_argument("--engine", choices=["mjx", "mjx-warp", "cpu"], default=None, help="override the configs' engine")
+    p.add_argument("--engine", choices=ENGINES, default=None, help="override the configs' engine")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     if a.generations < 1:
@@ -64,7 +66,8 @@ def main() -> None:
         t0 = time.perf_counter()
         stats = sweep.step()
         wall = time.perf_counter() - t0
-        engines = {str(k[0]): dataclasses.asdict(e.stats) for k, e in sweep.engines.items()}
+        # one engine per (engine, physics, semantics): a sweep of both tasks has two of a kind
+        engines = {f"{k[0]}#{n}": dataclasses.asdict(e.stats) for n, (k, e) in enumerate(sweep.engines.items())}
         result["engines"] = engines
         result["compile_s"] = sum(e["compile_s"] for e in engines.values())
         result["generations"].append({"generation": g, "wall_s": wall, "compile_s": result["compile_s"] - compiled, **stats})

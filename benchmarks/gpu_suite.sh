@@ -10,7 +10,7 @@
 set -u
 : "${OUT:?set OUT to the results folder}"
 mkdir -p "$OUT"
-STEPS=${STEPS:-"warp_step gen_cold gen_warm padding reference warp_sweep8 sweep8 sweep8_tight profile warp_evolution evolution"}
+STEPS=${STEPS:-"warp_step gen_cold gen_warm padding reference warp_reference warp_sweep8 sweep8 sweep8_tight profile warp_evolution evolution warp_evolution_sweep warp_navigation_round"}
 nvidia-smi --query-gpu=name,driver_version --format=csv > "$OUT/smi.txt" 2>&1
 IMPLS=${IMPLS:-"jax warp"}  # MJX implementations of the gen_* and padding steps
 TAG=${TAG:-}  # appended to every step's file names

@@ -133,9 +133,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _with_engine(config, engine: str | None):
-    """The config with its engine replaced (--engine): the paper configs say `mjx`, a GPU machine with
-    warp-lang runs them faster on `mjx-warp`. The run's stored config records the engine used, so a
-    resume with another engine is refused."""
+    """The config with its engine replaced (--engine), e.g. the paper configs' `mjx-warp` by `cpu` on a
+    machine without a GPU. The run's stored config records the engine used, so a resume with another
+    engine is refused."""
     return config if engine is None else dataclasses.replace(config, engine=engine)
 
 
@@ -209,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, ValueError, OSError, ImportError) as e:  # ImportError: an engine whose extra is not installed
+    except (ConfigError, ValueError, OSError) as e:
         print(f"mjxevo {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -108,21 +108,20 @@ def test_run_engine_override_is_recorded_and_guards_resume(capsys, tmp_path):
     assert [r["config"]["engine"] for r in db.runs()] == ["cpu"]
     db.close()
     rc, _, err = _run(capsys, "run", str(cfg), "--out", str(out), "--engine", "mjx", "--resume", "--quiet")
-    assert rc == 2 and "different config" in err and "engine" in err
+    assert rc == 2 and "differing keys: engine" in err
     with pytest.raises(SystemExit):
         main(["sweep", str(cfg), "--engine", "gpu"])
     assert "invalid choice" in capsys.readouterr().err
 
 
-def test_engine_without_its_extra_exits_2_with_the_install_hint(capsys, tmp_path, monkeypatch):
+def test_engine_without_its_extra_is_refused_before_anything_is_written(capsys, tmp_path, monkeypatch):
+    import importlib.util
     from pathlib import Path
 
-    from mjxevo.sim import engine
-
-    def no_warp(*args, **kwargs):
-        raise ImportError("engine impl 'warp' needs warp-lang (pip install 'mjxevo[warp]')")
-
-    monkeypatch.setattr(engine, "Engine", no_warp)
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "warp" else find_spec(name, *a))
     cfg = Path(__file__).resolve().parents[1] / "configs" / "paper" / "reference" / "rotation-sexual-lamarckian.yaml"
-    rc, _, err = _run(capsys, "run", str(cfg), "--out", str(tmp_path / "out"), "--quiet")
-    assert rc == 2 and "mjxevo[warp]" in err
+    out = tmp_path / "out"
+    rc, _, err = _run(capsys, "run", str(cfg), "--out", str(out), "--quiet")
+    assert rc == 2 and "mjxevo[warp]" in err and "--engine cpu" in err
+    assert not out.exists()

@@ -71,13 +71,27 @@ def test_flat_body_with_more_contacts_than_the_jax_cap_is_not_dropped(tmp_path):
 
 
 def test_kernel_warm_up_with_self_collision_does_not_overflow(tmp_path, capfd):
-    """The warm-up step runs the unplaced template, whose parked geoms overlap in many places once
-    self-collision is on (reference profile; C MuJoCo: 1,180 contacts in this template): its data
-    must have room for them, or Warp prints an overflow warning that no episode caused (seen on an
-    H100)."""
+    """The warm-up step runs one placed robot: the bare template's parked geoms overlap in hundreds of
+    places once self-collision is on (reference profile), more than an episode's room, and Warp
+    printed an overflow warning that no episode caused (seen on an H100)."""
+    import jax
+    from mujoco import mjx
+
+    from mjxevo.body import develop
+    from mjxevo.body import genotype as G
+    from mjxevo.brain.cpg import rk4_map, weight_matrix
+    from mjxevo.sim.rollout import warp_data
+
     eng = Engine(library=TemplateLibrary.build(12, 0.34), buckets=(2,), cache_dir=tmp_path, impl="warp")
     assert eng.physics.self_collision and eng.physics.max_contact_points is None
+    body = develop(G.random_drifted_genome(np.random.default_rng(2), G.innovation_database(), 20))
+    ti = eng.fitting(body)[0]
+    net = cpg_network(body)
+    mats = [rk4_map(np.stack([weight_matrix(net, np.zeros(net.num_params))]))]
+    example = eng._batch(ti, [(0, 0)], 2, [eng.placement(body, ti)], mats)
     capfd.readouterr()
-    eng._warm_warp(3)
+    eng._warm_warp(ti, example)
     ctypes.CDLL(None).fflush(None)  # Warp's CPU kernels printf through C stdio's buffer
     assert "overflow" not in capfd.readouterr().out
+    bare = jax.jit(mjx.step)(eng._mjx_model(ti), warp_data(eng.template_model(ti), 1, eng._warp_contacts()))
+    assert int(bare._impl.overflow) != 0  # the bare template does overflow

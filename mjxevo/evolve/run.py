@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
+import importlib.util
 import platform
 import re
 import time
@@ -28,7 +29,7 @@ import orbax.checkpoint as ocp
 
 from mjxevo.body import descriptors, develop
 from mjxevo.body import genotype as body_genotype
-from mjxevo.config import ExperimentConfig
+from mjxevo.config import ConfigError, ExperimentConfig
 from mjxevo.evolve.learning import LearnJob, learn
 from mjxevo.evolve.population import Individual, initial_population, rank_fitness, reproduce, select_parents, select_survivors
 from mjxevo.store.db import GenerationRecord, IndividualRecord, ResultsDB
@@ -40,12 +41,22 @@ class RunExistsError(RuntimeError):
 
 def versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
-    for pkg in ("mjxevo", "jax", "jaxlib", "mujoco", "mujoco-mjx", "multineat", "numpy", "orbax-checkpoint"):
+    for pkg in ("mjxevo", "jax", "jaxlib", "mujoco", "mujoco-mjx", "multineat", "numpy", "orbax-checkpoint", "warp-lang"):
         try:
             out[pkg] = importlib.metadata.version(pkg)
         except importlib.metadata.PackageNotFoundError:
             out[pkg] = "unknown"
     return out
+
+
+def check_engine(config: ExperimentConfig) -> None:
+    """Refuse, before anything is written, a config whose engine needs an extra that is not installed
+    (an output folder half made with one engine could not be resumed with another)."""
+    if config.engine == "mjx-warp" and importlib.util.find_spec("warp") is None:
+        raise ConfigError(
+            f"{config.name}: engine 'mjx-warp' needs warp-lang (pip install 'mjxevo[warp]'); "
+            "or pass --engine mjx (MJX on JAX) or --engine cpu (C MuJoCo)"
+        )
 
 
 @dataclasses.dataclass
@@ -104,6 +115,8 @@ class Sweep:
         self.verbose = verbose
         self.engines = engines if engines is not None else {}
         self.stop_after = stop_after  # for tests: stop after this many generations in this process
+        for config in {c.name: c for c, _ in runs}.values():
+            check_engine(config)
         names = [f"{c.name}/seed{s}" for c, s in runs]
         if len(set(names)) != len(names):
             raise ValueError("duplicate (config name, seed) in the sweep")

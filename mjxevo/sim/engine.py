@@ -332,12 +332,12 @@ class Engine:
         missing = [k for k in examples if k not in self._programs]
         if not missing:
             return
+        t0 = time.perf_counter()  # building a new template's models is a one-off cost too
         for ti, *_ in missing:  # C and MJX template models are built on this thread
             self._mjx_model(ti)
-        t0 = time.perf_counter()
         if self.impl == "warp":
             for ti in sorted({k[0] for k in missing} - self._warmed):
-                self._warm_warp(ti)
+                self._warm_warp(ti, next(examples[k] for k in missing if k[0] == ti))
         traces = {}  # (template, task, duration) -> example batch of one of its missing programs
         for key in missing:
             if (key[0], *key[2:]) not in self._traced:
@@ -407,18 +407,18 @@ class Engine:
         """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""
         return max(WARP_CONTACTS, MAX_FLOOR_CONTACTS) if self.physics.self_collision else MAX_FLOOR_CONTACTS
 
-    def _warm_warp(self, ti: int) -> None:
+    def _warm_warp(self, ti: int, example: EpisodeBatch) -> None:
         """Load (JIT-compile or read from Warp's kernel cache) the template's MuJoCo Warp kernels now,
         with one step of one episode, so that compile time is not counted as run time."""
         t = time.perf_counter()
+        # One placed robot (the example's first episode), not the bare template: its parked geoms
+        # overlap and, with self-collision, touch in over 1,000 places, overflowing the room and
+        # printing Warp's warning. The room stays the rollouts' own, since some of Warp's solver
+        # kernels are specialised on njmax.
+        fields = {k: v[0] for k, v in example.fields.items()}
         m = self._mjx_model(ti)
-        c = self.template_model(ti)
-        # The unplaced template's parked geoms overlap: with self-collision they touch in over 1,000
-        # places, which would overflow an episode's room and print Warp's warning. Room is not a kernel
-        # constant, so sizing it to C MuJoCo's count loads the same kernels.
-        probe = mujoco.MjData(c)
-        mujoco.mj_forward(c, probe)
-        d = warp_data(c, 1, max(self._warp_contacts(), probe.ncon))
+        m = m.tree_replace({k: v.reshape(getattr(m, k).shape) for k, v in fields.items() if k != "dof_M0"})
+        d = warp_data(self.template_model(ti), 1, self._warp_contacts()).replace(qpos=fields["qpos0"])
         jax.block_until_ready(jax.jit(mjx.step)(m, d))
         self._warmed.add(ti)
         if self.verbose:
