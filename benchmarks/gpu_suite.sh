@@ -10,7 +10,7 @@
 set -u
 : "${OUT:?set OUT to the results folder}"
 mkdir -p "$OUT"
-STEPS=${STEPS:-"warp_step gen_cold gen_warm padding reference warp_reference warp_sweep8 sweep8 sweep8_tight profile warp_evolution evolution warp_evolution_sweep warp_navigation_round"}
+STEPS=${STEPS:-"warp_step warp_profile gen_cold gen_warm padding reference warp_reference warp_sweep8 sweep8 sweep8_tight profile warp_evolution evolution warp_evolution_sweep warp_navigation_round"}
 nvidia-smi --query-gpu=name,driver_version --format=csv > "$OUT/smi.txt" 2>&1
 IMPLS=${IMPLS:-"jax warp"}  # MJX implementations of the gen_* and padding steps
 TAG=${TAG:-}  # appended to every step's file names
@@ -31,6 +31,7 @@ for s in $STEPS; do
         sweep8) run sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --cpu-episodes 256 ;;  # [~130 s]
         sweep8_tight) run sweep8_tight benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --max-hinges 12 --slack 0.34 --merge-below 4096 ;;  # [~150 s]
         profile) run profile benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 256 ;;  # [~60 s]
+        warp_profile) MJXEVO_WARP_GRAPH_MODE=NONE run warp_profile benchmarks/profile_step.py --impl warp --body 9 --templates 1 --max-hinges 20 --slack 10 --batch 1024 8192 ;;  # where a Warp step of the paper run's 19-hinge, 96-geom template goes, kernels traced one by one [~120 s?]
         warp_step) run warp_step benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batches 256 4096 --duration 1 --impl jax warp ;;  # JAX vs MuJoCo Warp, tight template
         warp_graph) for g in JAX WARP_STAGED NONE; do MJXEVO_WARP_GRAPH_MODE=$g run warp_graph_$g benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batches 256 4096 --duration 1 --impl warp; done ;;  # Warp's CUDA-graph modes (default WARP)
         determinism) XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_deterministic_ops=true" run gen_det1 $GEN --impl jax --cpu-episodes 256

@@ -148,6 +148,9 @@ def main() -> None:
     p.add_argument("--templates", type=int, default=None, help="library template index (default: the body's smallest)")
     p.add_argument("--max-hinges", type=int, default=12)
     p.add_argument("--slack", type=float, default=0.34)
+    p.add_argument("--impl", choices=["jax", "warp"], default="jax",
+                   help="MJX implementation; warp: its kernels are named by Warp (top_kernels_us), and with "
+                        "MJXEVO_WARP_GRAPH_MODE=NONE they are traced one by one instead of as CUDA graphs")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     add_scopes()
@@ -165,10 +168,11 @@ def main() -> None:
     ti = a.templates if a.templates is not None else library.index_of(body)
     tpl = library.templates[ti]
     result = {"command": " ".join(sys.argv), "card": card(), "jax": jax.__version__, "mujoco": mujoco.__version__,
-              "xla_flags": os.environ.get("XLA_FLAGS", ""), "task": a.task, "physics": a.physics, "duration": a.duration,
+              "xla_flags": os.environ.get("XLA_FLAGS", ""), "impl": a.impl,
+              "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE"), "task": a.task, "physics": a.physics, "duration": a.duration,
               "template": ti, "template_hinges": tpl.num_hinges, "template_geoms": tpl.num_geoms, "body_hinges": body.num_hinges, "rows": []}
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=tuple(sorted(a.batch)), library=library,
-                 cache_dir=False)  # no cached trace: it would lack the scopes added here
+                 cache_dir=False, impl=a.impl)  # no cached trace: it would lack the scopes added here
     for b in a.batch:
         params = np.random.default_rng(b).normal(size=(b, cpg_network(body).num_params))
         eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])  # compile
