@@ -133,6 +133,39 @@ def test_chunks_of_a_group_run_pipelined_with_the_same_results(engine, golden, c
     assert engine.mjcf(golden) is engine.mjcf(dataclasses.replace(golden))  # cached per body, by value
 
 
+def test_batch_rows_are_each_episodes_robot_and_brain(golden):
+    """`_batch` fills its CPG, state and DoF arrays per robot at once; check every row of a mixed,
+    padded chunk against a per-episode construction: robot i's n DoFs (oscillator x, then y, each
+    block H apart) hold its brain's map, the rest stays zero and inert."""
+    from mjxevo.brain.cpg import rk4_map, weight_matrix
+
+    engine = Engine(semantics=SEM, library=TemplateLibrary.build(*engine_module.GPU_LIBRARY), cache_dir=False)
+    chain = flat_chain()  # 9 DoFs; golden has 3
+    ti = next(t for t in engine.fitting(golden) if t in engine.fitting(chain))
+    bodies = [golden, chain]
+    rng = np.random.default_rng(3)
+    mats = [rk4_map(np.stack([weight_matrix(cpg_network(b), rng.normal(size=cpg_network(b).num_params)) for _ in range(3)]))
+            for b in bodies]
+    placements = [engine.placement(b, ti) for b in bodies]
+    chunk = [(1, 2), (0, 0), (1, 0), (0, 2), (1, 1)]
+    batch = engine._batch(ti, chunk, 8, placements, mats)
+    H = engine.library.templates[ti].num_hinges
+    rows = chunk + [chunk[0]] * 3  # padded with copies of the first
+    for e, (i, j) in enumerate(rows):
+        pl, n = placements[i], placements[i].num_dofs
+        idx = np.r_[0:n, H : H + n]
+        cpg = np.zeros((2 * H, 2 * H))
+        cpg[np.ix_(idx, idx)] = mats[i][j]
+        np.testing.assert_allclose(np.asarray(batch.cpg_matrix[e]), cpg, rtol=1e-6, atol=1e-7)
+        state = np.zeros(2 * H)
+        state[idx] = engine.semantics.cpg_initial_state
+        np.testing.assert_allclose(np.asarray(batch.cpg_state[e]), state)
+        np.testing.assert_array_equal(np.asarray(batch.dof_mask[e]), np.arange(H) < n)
+        np.testing.assert_array_equal(np.asarray(batch.dof_joint[e])[:n], pl.dof_joint[:n])
+        np.testing.assert_array_equal(np.asarray(batch.dof_actuator[e])[:n], pl.dof_actuator[:n])
+        np.testing.assert_allclose(np.asarray(batch.fields["geom_size"][e]), pl.fields["geom_size"].reshape(batch.fields["geom_size"].shape[1:]), rtol=1e-6)
+
+
 def test_robot_moves_alike_in_any_template_that_holds_it(engine, golden):
     """What group merging relies on: a larger template changes a robot's result only by float32 noise."""
     fits = engine.fitting(golden)

@@ -499,10 +499,11 @@ class Engine:
         built = {n: batch(n) for n in first.values()}
         self._compile_missing({key: built[n] for key, n in first.items()})
         t1 = time.perf_counter()
-        # Dispatch is asynchronous: each batch is built on the host while the device runs the previous.
-        # Verbose timing waits for a program only once the next is queued, so the device stays busy;
-        # each line is the time since the previous program finished (the first: since it was queued),
-        # so it includes host work that the device waited for.
+        # MJX-JAX dispatch is asynchronous: each batch is built on the host while the device runs the
+        # previous. (A MuJoCo Warp call returns only when its program has run: Warp's FFI callback
+        # launches every step from the host.) Verbose timing waits for a program only once the next is
+        # queued, so the device stays busy; each line is the time since the previous line (the first:
+        # since the first call returned), host work included.
         outputs, done = [], 0.0
         for n, (key, _) in enumerate(work):
             outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
@@ -550,15 +551,19 @@ class Engine:
         act = np.full((E, H), n_act, dtype=np.int32)
         joint = np.zeros((E, H), dtype=np.int32)
         mask = np.zeros((E, H), dtype=bool)
-        for e, (i, j) in enumerate(rows):
+        rows_of: dict[int, list[int]] = {}  # robot -> its episodes in the batch
+        for e, (i, _) in enumerate(rows):
+            rows_of.setdefault(i, []).append(e)
+        for i, es in rows_of.items():  # one robot's episodes at once: a chunk holds thousands of rows
             pl = placements[i]
             n = pl.num_dofs
             idx = np.concatenate([np.arange(n), H + np.arange(n)])
-            cpg[e][np.ix_(idx, idx)] = mats[i][j]
-            state[e, idx] = self.semantics.cpg_initial_state
-            act[e, :n] = pl.dof_actuator[:n]
-            joint[e, :n] = pl.dof_joint[:n]
-            mask[e, :n] = True
+            es = np.asarray(es)
+            cpg[np.ix_(es, idx, idx)] = mats[i][[rows[e][1] for e in es]]
+            state[np.ix_(es, idx)] = self.semantics.cpg_initial_state
+            act[es, :n] = pl.dof_actuator[:n]
+            joint[es, :n] = pl.dof_joint[:n]
+            mask[es, :n] = True
         return EpisodeBatch(
             fields=fields,
             cpg_matrix=jnp.asarray(cpg, dtype=dtype),
