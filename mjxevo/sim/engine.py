@@ -40,7 +40,7 @@ from mjxevo.brain.cpg import cpg_network, rk4_map, weight_matrix
 from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, semantics as make_semantics
 from mjxevo.model import mjcf
 from mjxevo.sim.hinge_trees import MAX_NON_CORE_MODULES
-from mjxevo.sim.rollout import WARP_DROPPED, EpisodeBatch, make_rollout, warp_data
+from mjxevo.sim.rollout import WARP_DROPPED, EpisodeBatch, make_rollout, placed, warp_data
 from mjxevo.sim.templates import Placement, TemplateLibrary, merge_groups, node_boxes, place, template_mjcf
 from mjxevo.sim.timing import episode_schedule
 
@@ -416,9 +416,7 @@ class Engine:
         # printing Warp's warning. The room stays the rollouts' own, since some of Warp's solver
         # kernels are specialised on njmax.
         fields = {k: v[0] for k, v in example.fields.items()}
-        m = self._mjx_model(ti)
-        m = m.tree_replace({k: v.reshape(getattr(m, k).shape) for k, v in fields.items() if k != "dof_M0"})
-        d = warp_data(self.template_model(ti), 1, self._warp_contacts()).replace(qpos=fields["qpos0"])
+        m, d = placed(self._mjx_model(ti), warp_data(self.template_model(ti), 1, self._warp_contacts()), fields)
         jax.block_until_ready(jax.jit(mjx.step)(m, d))
         self._warmed.add(ti)
         if self.verbose:

@@ -88,6 +88,15 @@ def warp_data(model: mujoco.MjModel, episodes: int, contacts: int) -> mjx.Data:
     return mjx.make_data(model, impl="warp", naconmax=episodes * contacts, njmax=njmax)
 
 
+def placed(template: mjx.Model, data0: mjx.Data, fields: dict[str, jax.Array]) -> tuple[mjx.Model, mjx.Data]:
+    """The template model and initial data of one robot: its placement's fields (one episode's, unbatched)
+    written into the template, the state at the robot's qpos0."""
+    warp = template.impl == mjx.Impl.WARP
+    # Warp's model has no dof_M0 and stores geom_aabb as (ngeom, 2, 3).
+    m = template.tree_replace({k: v.reshape(getattr(template, k).shape) for k, v in fields.items() if not (warp and k == "dof_M0")})
+    return m, data0.replace(qpos=fields["qpos0"])
+
+
 def make_rollout(
     template: mjx.Model,
     schedule: Schedule,
@@ -114,9 +123,7 @@ def make_rollout(
     warp = template.impl == mjx.Impl.WARP
 
     def episode(data0, fields: dict[str, jax.Array], cpg_matrix, cpg_state, dof_actuator, dof_joint, dof_mask):
-        # Warp's model has no dof_M0 and stores geom_aabb as (ngeom, 2, 3).
-        m = template.tree_replace({k: v.reshape(getattr(template, k).shape) for k, v in fields.items() if not (warp and k == "dof_M0")})
-        d = data0.replace(qpos=fields["qpos0"])
+        m, d = placed(template, data0, fields)
 
         def step(d):
             return mjx.step(m, d)
