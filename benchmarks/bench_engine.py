@@ -119,6 +119,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "episodes_per_s": s2["episodes"] / wall,
         "padded_fraction": s2["padded_episodes"] / s2["episodes"],
         "merge_below": eng.merge_below,
+        "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
         "templates_used": len(groups),
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
         "nonfinite": s2["nonfinite"],

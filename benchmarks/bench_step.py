@@ -80,7 +80,8 @@ def main() -> None:
                        "max_contact_points": physics.max_contact_points, "compile_s": compile_s, "first_call_s": first,
                        "wall_s": wall, "steps_per_s": steps / wall, "step_latency_us": 1e6 * wall / (steps / b),
                        "fitness_mean": float(np.mean(res.fitness[0])), "fitness_head": [float(x) for x in res.fitness[0][:8]],
-                       "dropped": eng.stats.dropped}
+                       "dropped": eng.stats.dropped, "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
+                       "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE", "WARP") if impl == "warp" else None}
                 result["rows"].append(row)
                 print(json.dumps(row), flush=True)
                 _write(a.out, result)

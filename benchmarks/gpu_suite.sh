@@ -49,6 +49,10 @@ for s in $STEPS; do
         warp_evolution2) run warp_evolution2 benchmarks/bench_evolution.py configs/paper/reference/rotation-sexual-lamarckian.yaml --generations 2 --engine mjx-warp ;;  # one paper run's estimate [H100: ~290 s warm, ~340 cold]
         warp_evolution_sweep) run warp_evolution_sweep benchmarks/bench_evolution.py configs/paper/reference/rotation-*.yaml --seeds 0-1 --generations 2 --engine mjx-warp ;;  # the 4 rotation conditions x 2 seeds in one process [~350 s?]
         warp_navigation_round) run warp_navigation_round benchmarks/bench_engine.py --physics fast --task navigation --runs 4 --duration 60 --once --impl warp --cpu-episodes 64 ;;  # one RevDE round of 4 navigation runs (60 s at 1 ms) [~200 s?]
+        warp_calls) for k in ${CALLS:-1 10 50}; do MJXEVO_WARP_STEPS_PER_CALL=$k run warp_calls_$k benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 20 --slack 10 --batches 256 1024 8192 --duration 2 --impl warp; done ;;  # physics steps per MuJoCo Warp FFI call (warp_steps), the paper run's 19-hinge template [~40 s each, warm]
+        warp_calls_nav) for k in ${CALLS_NAV:-1 200}; do MJXEVO_WARP_STEPS_PER_CALL=$k run warp_calls_nav_$k benchmarks/bench_step.py --task navigation --body 9 --templates 1 --max-hinges 20 --slack 10 --batches 1024 8192 --duration 1 --impl warp; done ;;  # the same at fast_navigation (1 ms, 200 steps a tick)
+        warp_calls_jaxgraph) MJXEVO_WARP_GRAPH_MODE=JAX XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_enable_command_buffer=FUSION,CUSTOM_CALL,WHILE,CONDITIONAL" run warp_calls_jaxgraph benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 20 --slack 10 --batches 256 1024 8192 --duration 2 --impl warp ;;  # Warp's steps captured in XLA's command buffers, loops included
+        warp_navigation_sweep) run warp_navigation_sweep benchmarks/bench_engine.py --physics fast --task navigation --runs 8 --duration 60 --once --impl warp ;;  # one RevDE round of 8 navigation runs (a sweep's children, 6,000 episodes)
         *) echo "unknown step $s" >&2; exit 2 ;;
     esac
 done

@@ -95,3 +95,24 @@ def test_kernel_warm_up_with_self_collision_does_not_overflow(tmp_path, capfd):
     assert "overflow" not in capfd.readouterr().out
     bare = jax.jit(mjx.step)(eng._mjx_model(ti), warp_data(eng.template_model(ti), 1, eng._warp_contacts()))
     assert int(bare._impl.overflow) != 0  # the bare template does overflow
+
+
+def test_many_steps_per_ffi_call_give_the_same_episodes(golden, tmp_path):
+    """A tick's physics steps in one MuJoCo Warp call (`warp_steps.steps`) are the same steps as one
+    call each: bitwise the same fitness and samples, for ticks split into several calls and a rest."""
+    p = np.random.default_rng(5).normal(size=(2, cpg_network(golden).num_params))
+    phys = dataclasses.replace(fast_physics("rotation"), timestep=0.02)  # 10 steps a tick: few steps
+    out = {}
+    for k in (1, 4, 100):
+        eng = Engine(physics=phys, semantics=SEM, library=TemplateLibrary.build(), buckets=(2,), cache_dir=tmp_path,
+                     impl="warp", warp_steps_per_call=k)
+        out[k] = eng.evaluate([golden], [p], "navigation", duration=1.0)
+    assert np.ptp(out[1].samples[0][0][:, 0]) > 1e-4  # the robot did move
+    for k in (4, 100):
+        np.testing.assert_array_equal(out[k].fitness[0], out[1].fitness[0])
+        np.testing.assert_array_equal(out[k].samples[0], out[1].samples[0])
+
+
+def test_warp_steps_per_call_must_be_positive():
+    with pytest.raises(ValueError, match="warp_steps_per_call must be >= 1"):
+        Engine(impl="warp", cache_dir=False, warp_steps_per_call=0)

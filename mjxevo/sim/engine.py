@@ -67,6 +67,9 @@ BODY_CACHE = 8192
 # self-collision, WARP_CONTACTS, an allowance (overflow is still detected, counted and warned of).
 MAX_FLOOR_CONTACTS = 4 * (1 + 3 * MAX_NON_CORE_MODULES)
 WARP_CONTACTS = 128
+# Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
+# many). Each call costs a host callback; MJXEVO_WARP_STEPS_PER_CALL overrides it for benchmarks.
+WARP_STEPS_PER_CALL = 1
 
 
 def default_library() -> TemplateLibrary:
@@ -250,9 +253,15 @@ class Engine:
         compile_threads: int | None = None,
         merge_below: int | None = None,
         impl: str = "jax",
+        warp_steps_per_call: int | None = None,
     ):
         if impl not in IMPLS:
             raise ValueError(f"engine impl must be one of {IMPLS}, got {impl!r}")
+        if warp_steps_per_call is None:
+            warp_steps_per_call = int(os.environ.get("MJXEVO_WARP_STEPS_PER_CALL", WARP_STEPS_PER_CALL))
+        if warp_steps_per_call < 1:
+            raise ValueError(f"warp_steps_per_call must be >= 1, got {warp_steps_per_call}")
+        self.warp_steps_per_call = warp_steps_per_call
         cache = None if cache_dir is False else default_cache_dir() if cache_dir in (None, True) else Path(cache_dir)
         if impl == "warp":
             _setup_warp(cache)
@@ -401,7 +410,8 @@ class Engine:
     def _rollout(self, ti: int, task: str, duration: float):
         schedule = episode_schedule(duration, self.physics.timestep)
         return make_rollout(self._mjx_model(ti), schedule, task, self.semantics, self.library.templates[ti].num_hinges,
-                            sequential=_sequential() and self.impl == "jax")
+                            sequential=_sequential() and self.impl == "jax",
+                            steps_per_call=self.warp_steps_per_call if self.impl == "warp" else 1)
 
     def _warp_contacts(self) -> int:
         """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""

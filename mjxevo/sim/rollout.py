@@ -20,6 +20,7 @@ from mujoco import mjx
 from mjxevo import tasks
 from mjxevo.brain.cpg import cpg_output
 from mjxevo.config import Semantics, check_task
+from mjxevo.sim import warp_steps
 from mjxevo.sim.timing import Schedule
 
 
@@ -57,14 +58,22 @@ def segments(schedule: Schedule) -> np.ndarray:
     return np.diff(s).astype(np.int32)
 
 
-def advance(step, state, n, lo: int, hi: int):
+def advance(step, state, n, lo: int, hi: int, step_many=None, per_call: int = 1):
     """Apply `step` n times, lo <= n <= hi, with known trip counts only.
 
     A loop with a traced bound becomes a while loop that, on a GPU, copies its predicate to the host
     every step. Ticks differ by a step or two (float64 schedule), so the last `hi - lo` steps are always
-    computed and kept only where the tick has them.
+    computed and kept only where the tick has them. `step_many(k)`, when given, is `step` k times in
+    one call (`warp_steps.steps`): the first `lo` steps go in calls of `per_call` (the rest in one).
     """
-    state = jax.lax.fori_loop(0, lo, lambda _, x: step(x), state)
+    if step_many is None or per_call <= 1:
+        state = jax.lax.fori_loop(0, lo, lambda _, x: step(x), state)
+    elif lo > 0:
+        k = min(per_call, lo)
+        calls, rest = divmod(lo, k)
+        state = step_many(k)(state) if calls == 1 else jax.lax.fori_loop(0, calls, lambda _, x: step_many(k)(x), state)
+        if rest:
+            state = step_many(rest)(state)
     if hi == lo:
         return state
 
@@ -104,6 +113,7 @@ def make_rollout(
     semantics: Semantics,
     num_hinges: int,
     sequential: bool = False,
+    steps_per_call: int = 1,
 ):
     """A function (EpisodeBatch, data0) -> (fitness (E,), samples (E, S, 7), dropped (E,)), to be
     jitted. `data0` is the initial (unbatched) mjx.Data: `mjx.make_data(template)` when None, which
@@ -111,7 +121,9 @@ def make_rollout(
     batch (`warp_data`), too large to embed in the program. `sequential` maps over episodes one at a
     time (`lax.map`) instead of vmapping them: see `Engine` for why on CPU. `dropped` flags episodes
     whose physics dropped contacts or constraint rows (MuJoCo Warp's overflow bits; always False on
-    JAX); their fitness is -inf, like a non-finite episode's."""
+    JAX); their fitness is -inf, like a non-finite episode's. `steps_per_call` > 1 (MuJoCo Warp only)
+    runs up to that many of a tick's physics steps in one FFI call (`warp_steps`); results are the
+    same, the host does one callback per call instead of one per step."""
     check_task(task)
     seg_np = segments(schedule)
     seg = jnp.asarray(seg_np)
@@ -128,10 +140,16 @@ def make_rollout(
         def step(d):
             return mjx.step(m, d)
 
+        many = None
+        if warp and steps_per_call > 1:
+            def many(k):
+                return lambda d: warp_steps.steps(k)(m, d)
+        go = functools.partial(advance, step, step_many=many, per_call=steps_per_call)
+
         def tick(carry, inp):
             d, s, last_xy, target, is_left, is_right = carry
             n, first = inp
-            d = advance(step, d, n, lo, hi)
+            d = go(d, n, lo, hi)
             s = cpg_matrix @ s
             x = s[:H]
             targets = cpg_output(x, output, xp=jnp) * dof_mask
@@ -151,7 +169,7 @@ def make_rollout(
         firsts = jnp.arange(seg.shape[0] - 1) == 0
         carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
         last = int(seg_np[-1])
-        d = advance(step, carry[0], last, last, last)
+        d = go(carry[0], last, last, last)
         samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
         f = tasks.fitness(task, samples[:, :3], samples[:, 3:7], semantics, xp=jnp)
         dropped = (d._impl.overflow & WARP_DROPPED) != 0 if warp else jnp.bool_(False)
