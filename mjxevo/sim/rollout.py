@@ -140,11 +140,10 @@ def make_rollout(
         def step(d):
             return mjx.step(m, d)
 
-        many = None
-        if warp and steps_per_call > 1:
-            def many(k):
-                return lambda d: warp_steps.steps(k)(m, d)
-        go = functools.partial(advance, step, step_many=many, per_call=steps_per_call)
+        def many(k):
+            return lambda d: warp_steps.steps(k)(m, d)
+
+        go = functools.partial(advance, step, step_many=many if warp else None, per_call=steps_per_call)
 
         def tick(carry, inp):
             d, s, last_xy, target, is_left, is_right = carry
