@@ -90,22 +90,25 @@ def agreement(run: dict, cpu: dict) -> dict:
             "median_abs_diff": float(np.median(np.abs(e[ok] - c[ok]))), "median_abs_cpu": float(np.median(np.abs(c[ok])))}
 
 
-def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax"):
+def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax", cpu_below=None):
     from mjxevo.sim.engine import DEFAULT_BUCKETS, Engine
 
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS, library=library,
-                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below, impl=impl)
+                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below, impl=impl, cpu_below=cpu_below)
     t0 = time.perf_counter()
-    res = eng.evaluate(bodies, params, task, duration=duration)
-    first = time.perf_counter() - t0
-    s1 = dataclasses.asdict(eng.stats)
-    if repeat:  # second call: warm programs, pure run time
-        eng.stats = type(eng.stats)()
-        t0 = time.perf_counter()
+    try:
         res = eng.evaluate(bodies, params, task, duration=duration)
-        wall = time.perf_counter() - t0
-    else:  # one call: its wall time less compilation
-        wall = first - s1["compile_s"]
+        first = time.perf_counter() - t0
+        s1 = dataclasses.asdict(eng.stats)
+        if repeat:  # second call: warm programs, pure run time
+            eng.stats = type(eng.stats)()
+            t0 = time.perf_counter()
+            res = eng.evaluate(bodies, params, task, duration=duration)
+            wall = time.perf_counter() - t0
+        else:  # one call: its wall time less compilation
+            wall = first - s1["compile_s"]
+    finally:
+        eng.close()
     s2 = dataclasses.asdict(eng.stats)
     groups = {}
     for ti in eng.assign(bodies, [len(p) for p in params]):
@@ -119,6 +122,8 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "episodes_per_s": s2["episodes"] / wall,
         "padded_fraction": s2["padded_episodes"] / s2["episodes"],
         "merge_below": eng.merge_below,
+        "cpu_below": eng.cpu_below,
+        "cpu_episodes": s2["cpu_episodes"],
         "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
         "templates_used": len(groups),
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
@@ -171,6 +176,37 @@ def padding_study(bodies, task, physics, duration, n_bodies, batch, lib, impl="j
     return rows
 
 
+def per_template_study(bodies, params, task, physics, duration, library, impl, cpu_workers):
+    """Each template group of the call on its own: its engine time (second call) and, for groups of
+    fewer than 256 episodes, C MuJoCo's time for the same episodes. A call runs its groups one after
+    another, so this is where a round's time goes."""
+    from mjxevo.sim.cpu_engine import CpuEngine
+    from mjxevo.sim.engine import Engine
+
+    eng = Engine(physics=physics, semantics=semantics("reference"), library=library, cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl)
+    groups: dict[int, list[int]] = {}
+    for i, ti in enumerate(eng.assign(bodies, [len(p) for p in params])):
+        groups.setdefault(ti, []).append(i)
+    rows = []
+    with CpuEngine(physics, semantics("reference"), workers=cpu_workers) as cpu:
+        for ti, idx in sorted(groups.items()):
+            bs, ps = [bodies[i] for i in idx], [params[i] for i in idx]
+            tpl = library.templates[ti]
+            row = {"template": ti, "hinges": tpl.num_hinges, "geoms": tpl.num_geoms, "bodies": len(idx), "episodes": sum(len(p) for p in ps)}
+            for attempt in ("first", "second"):
+                t0 = time.perf_counter()
+                eng.evaluate(bs, ps, task, duration=duration, templates=[ti] * len(idx))
+                row[f"engine_{attempt}_s"] = time.perf_counter() - t0
+            if row["episodes"] < 256:
+                cpu.evaluate(bs[:1] * cpu.workers, [ps[0][:1]] * cpu.workers, task, duration=0.4)  # start every worker
+                t0 = time.perf_counter()
+                cpu.evaluate(bs, ps, task, duration=duration)
+                row["cpu_s"] = time.perf_counter() - t0
+            rows.append(row)
+            print(f"per-template: {row}", flush=True)
+    return rows
+
+
 def _write(path: Path, result: dict) -> None:
     tmp = Path(str(path) + ".tmp")
     tmp.write_text(json.dumps(result, indent=1))
@@ -207,8 +243,10 @@ def main() -> None:
     p.add_argument("--padding", type=int, default=0, help="padding study on this many bodies (0: skip)")
     p.add_argument("--padding-batch", type=int, default=2048)
     p.add_argument("--no-engine", action="store_true")
+    p.add_argument("--per-template", action="store_true", help="time each template group of the call on its own (and small ones on C MuJoCo)")
     p.add_argument("--merge-below", type=int, nargs="*", default=[None], help="engine merge_below values to time, in turn (default: the engine's)")
     p.add_argument("--impl", nargs="+", default=["jax"], choices=["jax", "warp"], help="MJX implementations to time, in turn")
+    p.add_argument("--cpu-below", type=int, nargs="*", default=[None], help="engine cpu_below values to time, in turn (default: the engine's)")
     p.add_argument("--once", action="store_true", help="one engine call (throughput from its wall time less compile time)")
     p.add_argument("--max-hinges", type=int, default=None, help="template library: most hinges of a template (default: the engine's for the backend)")
     p.add_argument("--slack", type=float, default=None, help="template library: hinge slack of the tiered cover")
@@ -250,13 +288,16 @@ def main() -> None:
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
         runs = []
-        for impl, mb in [(i, m) for i in a.impl for m in a.merge_below]:
-            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb, impl=impl))
+        for impl, mb, cb in [(i, m, c) for i in a.impl for m in a.merge_below for c in a.cpu_below]:
+            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb, impl=impl, cpu_below=cb))
             print("engine:", json.dumps({k: v for k, v in runs[-1].items() if k != "fitness"}), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs
         best = max(runs, key=lambda r: r["sim_s_per_s"])  # its fitness stays in engine_runs only
         result["engine"] = {k: v for k, v in best.items() if k != "fitness"}
+    if a.per_template:
+        result["per_template"] = per_template_study(bodies, params, a.task, physics, duration, library, a.impl[0], a.cpu_workers)
+        _write(a.out, result)
     if a.cpu_episodes:
         result["cpu"] = cpu_baseline(texts, params, a.task, physics, duration, a.cpu_episodes, a.cpu_workers)
         print("cpu:", json.dumps({k: v for k, v in result["cpu"].items() if k not in ("pairs", "fitness")}), flush=True)

@@ -58,6 +58,7 @@ def main() -> None:
     tree, _, boxes = node_boxes(body)
     fits = library.fitting(tree, boxes)
     chosen = [(t, "given") for t in a.templates] if a.templates else [(fits[0] if w == "smallest" else fits[-1], w) for w in a.which]
+    captures = warp_capture_counter() if "warp" in a.impl else None
     for impl, mcp in [(i, m) for i in a.impl for m in a.mcp]:
         physics = base if mcp < 0 else dataclasses.replace(base, max_contact_points=mcp or None)
         eng = Engine(physics=physics, semantics=semantics("reference"), buckets=tuple(a.batches), library=library,
@@ -72,6 +73,7 @@ def main() -> None:
                 first = time.perf_counter() - t0
                 compile_s = eng.stats.compile_s - c0
                 steps0 = eng.stats.physics_steps
+                n_captures = captures["n"] if captures else 0
                 t0 = time.perf_counter()
                 res = eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])
                 wall = time.perf_counter() - t0
@@ -81,10 +83,28 @@ def main() -> None:
                        "wall_s": wall, "steps_per_s": steps / wall, "step_latency_us": 1e6 * wall / (steps / b),
                        "fitness_mean": float(np.mean(res.fitness[0])), "fitness_head": [float(x) for x in res.fitness[0][:8]],
                        "dropped": eng.stats.dropped, "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
-                       "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE", "WARP") if impl == "warp" else None}
+                       "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE", "WARP") if impl == "warp" else None,
+                       # CUDA graphs Warp captured during the timed call (0 once every call's graph is cached)
+                       "warp_graph_captures": captures["n"] - n_captures if captures and impl == "warp" else None}
                 result["rows"].append(row)
                 print(json.dumps(row), flush=True)
                 _write(a.out, result)
+
+
+def warp_capture_counter() -> dict:
+    """Count Warp's graph captures (`wp.ScopedCapture`, which its JAX FFI opens for every call whose
+    buffers it has no cached graph for)."""
+    import warp as wp
+
+    counter = {"n": 0}
+    enter = wp.ScopedCapture.__enter__
+
+    def counting(self):
+        counter["n"] += 1
+        return enter(self)
+
+    wp.ScopedCapture.__enter__ = counting
+    return counter
 
 
 if __name__ == "__main__":

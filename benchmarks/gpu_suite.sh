@@ -53,6 +53,17 @@ for s in $STEPS; do
         warp_calls_nav) for k in ${CALLS_NAV:-1 200}; do MJXEVO_WARP_STEPS_PER_CALL=$k run warp_calls_nav_$k benchmarks/bench_step.py --task navigation --body 9 --templates 1 --max-hinges 20 --slack 10 --batches 1024 8192 --duration 1 --impl warp; done ;;  # the same at fast_navigation (1 ms, 200 steps a tick)
         warp_calls_jaxgraph) MJXEVO_WARP_GRAPH_MODE=JAX XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_enable_command_buffer=FUSION,CUSTOM_CALL,WHILE,CONDITIONAL" run warp_calls_jaxgraph benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 20 --slack 10 --batches 256 1024 8192 --duration 2 --impl warp ;;  # Warp's steps captured in XLA's command buffers, loops included
         warp_navigation_sweep) run warp_navigation_sweep benchmarks/bench_engine.py --physics fast --task navigation --runs 8 --duration 60 --once --impl warp ;;  # one RevDE round of 8 navigation runs (a sweep's children, 6,000 episodes)
+        warp_probe) B="benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 20 --slack 10 --batches 1024 --impl warp"
+                    for k in 1 10; do MJXEVO_WARP_STEPS_PER_CALL=$k run warp_probe_$k $B --duration 2; done  # graph captures per call
+                    MJXEVO_WARP_GRAPH_CONDITIONAL=0 run warp_probe_nocond $B --duration 2  # fixed solver iterations
+                    MJXEVO_WARP_GRAPH_CONDITIONAL=0 MJXEVO_WARP_GRAPH_MODE=JAX XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_enable_command_buffer=FUSION,CUSTOM_CALL,WHILE,CONDITIONAL" run warp_probe_jaxgraph $B --duration 2  # the whole rollout one XLA command buffer
+                    run warp_probe_long $B --duration 30 ;;  # a paper-length episode
+        warp_round) run warp_round benchmarks/bench_engine.py --physics fast --runs 1 --duration 30 --once --impl warp ;;  # one RevDE round of one paper run (25 bodies x 30, 30 s)
+        warp_round_split) run warp_round_split benchmarks/bench_engine.py --physics fast --runs 1 --duration 30 --impl warp --no-engine --per-template ;;  # where that round's time goes: each template group alone, small ones also on C MuJoCo
+        warp_sweep_round_navigation) run warp_sweep_round_navigation benchmarks/bench_engine.py --physics fast --task navigation --runs ${NAV_RUNS:-8} --duration 60 --once --impl warp ;;  # one RevDE round of a sweep's 8 navigation runs (4 conditions x 2 seeds: 6,000 episodes of 60 s)
+        warp_sweep_round_rotation) run warp_sweep_round_rotation benchmarks/bench_engine.py --physics fast --task rotation --runs 8 --duration 30 --once --impl warp ;;  # and of its 8 rotation runs
+        warp_evolution_sweep_gen0) run warp_evolution_sweep_gen0 benchmarks/bench_evolution.py configs/paper/reference/rotation-*.yaml --seeds 0 --generations 1 --engine mjx-warp ;;  # generation 0 of the 4 rotation conditions in one process
+        warp_round_hybrid) run warp_round_hybrid benchmarks/bench_engine.py --physics fast --runs 1 --duration 30 --once --impl warp --cpu-below 0 4 ;;  # that round with every group on the GPU, then with groups of < 4 bodies on C MuJoCo beside it
         *) echo "unknown step $s" >&2; exit 2 ;;
     esac
 done

@@ -365,3 +365,32 @@ def test_external_stream_stays_registered_until_its_last_wrapper_goes():
     assert table == {99}
     del owned
     assert table == set()
+
+
+def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, golden, tmp_path):
+    """`cpu_below`: a template group of fewer bodies runs on C MuJoCo worker processes (exactly what
+    CpuEngine computes for it), the other groups on the engine's programs (exactly as without it)."""
+    from mjxevo.sim.cpu_engine import CpuEngine
+
+    other = build_body([(T.CORE, -1, -1, 0), (T.HINGE, 0, 0, 0), (T.HINGE, 0, 2, 0), (T.HINGE, 0, 1, 1)])
+    chain = _chain_body()
+    hybrid = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=2, cpu_workers=2)
+    assert hybrid.placement(other).template == hybrid.placement(golden).template != hybrid.placement(chain).template
+    rng = np.random.default_rng(3)
+    bodies = [golden, chain, other]
+    params = [rng.normal(size=(n, cpg_network(b).num_params)) for b, n in zip(bodies, (3, 3, 2))]
+    try:
+        res = hybrid.evaluate(bodies, params, "navigation", duration=1.0)
+    finally:
+        hybrid.close()
+    assert hybrid.stats.cpu_episodes == 3 and hybrid.stats.episodes == 8
+    gpu_only = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0)
+    ref = gpu_only.evaluate(bodies, params, "navigation", duration=1.0)
+    assert gpu_only.stats.cpu_episodes == 0
+    for i in (0, 2):
+        np.testing.assert_array_equal(res.fitness[i], ref.fitness[i])
+        np.testing.assert_array_equal(res.samples[i], ref.samples[i])
+    cpu = CpuEngine(ACCURATE, SEM, workers=1).evaluate([chain], [params[1]], "navigation", duration=1.0)
+    np.testing.assert_array_equal(res.fitness[1], cpu.fitness[0])
+    np.testing.assert_array_equal(res.samples[1], cpu.samples[0])
+    assert res.samples[1].shape == ref.samples[1].shape and np.ptp(res.samples[1][:, :, 0]) > 1e-4

@@ -8,7 +8,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -18,6 +18,32 @@ from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, sem
 from mjxevo.model import mjcf
 from mjxevo.sim.engine import EngineResult, EngineStats, check_params
 from mjxevo.sim.timing import episode_schedule
+
+
+def _worker_init() -> None:
+    # Worker processes run C MuJoCo only: keep JAX (imported with mjxevo) off the GPU, whose memory
+    # the parent's engine holds.
+    os.environ["JAX_PLATFORMS"] = "cpu"
+    os.environ["CUDA_VISIBLE_DEVICES"] = ""
+
+
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """Worker processes for C MuJoCo episodes (spawned: forking a process with JAX threads can deadlock)."""
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+
+
+def episode_jobs(bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, semantics: Semantics, physics: Physics,
+                 duration: float, xml: Callable[[Body], str], workers: int) -> list[tuple[int, slice, tuple]]:
+    """(body index, its rows, job) for `_episodes`: each body's rows in chunks of about total/workers,
+    so that a few bodies with many rows still fill every worker."""
+    per = max(1, -(-sum(len(p) for p in params) // max(1, workers)))
+    out = []
+    for i, (body, p) in enumerate(zip(bodies, params)):
+        text = xml(body)
+        for start in range(0, len(p), per):
+            rows = slice(start, min(start + per, len(p)))
+            out.append((i, rows, (body, p[rows], task, semantics, physics, duration, text)))
+    return out
 
 
 def _episodes(job: tuple) -> list[tuple[float, np.ndarray]]:
@@ -51,20 +77,24 @@ class CpuEngine:
         check_task(task)
         params = check_params(bodies, params)
         duration = float(duration if duration is not None else self.semantics.duration(task))
-        jobs = []
-        for body, p in zip(bodies, params):
-            jobs.append((body, p, task, self.semantics, self.physics, duration, mjcf(body, self.semantics, self.physics)))
+        jobs = episode_jobs(bodies, params, task, self.semantics, self.physics, duration,
+                            lambda b: mjcf(b, self.semantics, self.physics), self.workers)
         t0 = time.perf_counter()
         if self.workers == 1:
-            results = [_episodes(j) for j in jobs]
+            results = [_episodes(j) for _, _, j in jobs]
         else:
-            if self._pool is None:  # spawn: forking a process with JAX threads can deadlock
-                self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
-            results = list(self._pool.map(_episodes, jobs))
+            if self._pool is None:
+                self._pool = process_pool(self.workers)
+            results = list(self._pool.map(_episodes, [j for _, _, j in jobs]))
         self.stats.run_s += time.perf_counter() - t0
-        steps = episode_schedule(duration, self.physics.timestep).num_steps
-        fitness = [np.array([f for f, _ in r]) for r in results]
-        samples = [np.stack([s for _, s in r]) if r else np.zeros((0, 0, 7)) for r in results]
+        schedule = episode_schedule(duration, self.physics.timestep)
+        steps = schedule.num_steps
+        fitness = [np.empty(len(p)) for p in params]
+        samples = [np.empty((len(p), schedule.num_samples, 7)) for p in params]
+        for (i, rows, _), r in zip(jobs, results):
+            fitness[i][rows] = [f for f, _ in r]
+            if r:
+                samples[i][rows] = np.stack([x for _, x in r])
         n = sum(len(f) for f in fitness)
         self.stats.episodes += n
         self.stats.padded_episodes += n

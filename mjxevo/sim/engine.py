@@ -67,6 +67,11 @@ BODY_CACHE = 8192
 # self-collision, WARP_CONTACTS, an allowance (overflow is still detected, counted and warned of).
 MAX_FLOOR_CONTACTS = 4 * (1 + 3 * MAX_NON_CORE_MODULES)
 WARP_CONTACTS = 128
+# A call runs its template groups one after another, each a latency-bound chain on a GPU: a group of one
+# or two bodies costs about as much as one of hundreds (H100, one paper round: 24 bodies 6.7 s, 1 body
+# 5.0 s; benchmarks/results/round_split_rotation_warp_h100.json). Groups of fewer than this many bodies
+# run on C MuJoCo in worker processes instead, while the GPU runs the rest (`Engine.cpu_below`).
+DEFAULT_GPU_CPU_BELOW = 4
 # Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
 # many). Each call costs a host callback; MJXEVO_WARP_STEPS_PER_CALL overrides it for benchmarks.
 WARP_STEPS_PER_CALL = 1
@@ -104,6 +109,7 @@ class EngineStats:
     nonfinite: int = 0  # episodes scored -inf: non-finite state, or (MuJoCo Warp) dropped contacts
     dropped: int = 0  # of those, episodes whose MuJoCo Warp physics dropped contacts or constraint rows
     programs: int = 0
+    cpu_episodes: int = 0  # of `episodes`, those of small template groups run on C MuJoCo (Engine.cpu_below)
     traces_built: int = 0  # rollouts traced, once per (template, task, duration) for any bucket
     traces_loaded: int = 0  # rollout traces loaded from the cache instead
 
@@ -254,6 +260,8 @@ class Engine:
         merge_below: int | None = None,
         impl: str = "jax",
         warp_steps_per_call: int | None = None,
+        cpu_below: int | None = None,
+        cpu_workers: int | None = None,
     ):
         if impl not in IMPLS:
             raise ValueError(f"engine impl must be one of {IMPLS}, got {impl!r}")
@@ -278,6 +286,9 @@ class Engine:
         # Merging small groups into shared templates pays on GPUs (latency-bound at small batches),
         # not on CPUs (throughput-bound: padding costs in proportion).
         self.merge_below = merge_below if merge_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_MERGE_BELOW)
+        self.cpu_below = cpu_below if cpu_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_CPU_BELOW)
+        self.cpu_workers = cpu_workers or max(1, (os.cpu_count() or 2) - 1)  # one core stays with this process's host loop
+        self._cpu_pool = None
         self.stats = EngineStats()
         self._c_models: dict[int, mujoco.MjModel] = {}
         self._mjx_models: dict[int, mjx.Model] = {}
@@ -308,6 +319,10 @@ class Engine:
             m = mjx.put_model(self.template_model(index), impl=self.impl, **kw)
             if self.impl == "warp":  # report dropped contacts/rows only: 4 Newton iterations often hit their cap
                 m = m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(warn_overflow=WARP_DROPPED)))
+                if os.environ.get("MJXEVO_WARP_GRAPH_CONDITIONAL"):  # benchmarking knob: 0 = fixed solver iterations, no
+                    # CUDA conditional nodes (XLA's command buffers cannot take a Warp graph that has them)
+                    cond = bool(int(os.environ["MJXEVO_WARP_GRAPH_CONDITIONAL"]))
+                    m = m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(graph_conditional=cond)))
             self._mjx_models[index] = m
         return self._mjx_models[index]
 
@@ -480,6 +495,8 @@ class Engine:
             groups.setdefault(pl.template, []).extend((i, j) for j in range(len(p)))
         fitness = [np.empty(len(p)) for p in params]
         samples = [np.empty((len(p), schedule.num_samples, 7)) for p in params]
+        small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below]
+        on_cpu = sorted({i for ti in small for i, _ in groups.pop(ti)})  # bodies whose group runs on C MuJoCo
         work = []  # (program key, chunk of (body, row) pairs)
         cap = self.buckets[-1]
         for ti, episodes in sorted(groups.items()):
@@ -512,6 +529,7 @@ class Engine:
         # launches every step from the host.) Verbose timing waits for a program only once the next is
         # queued, so the device stays busy; each line is the time since the previous line (the first:
         # since the first call returned), host work included.
+        cpu_jobs = self._submit_cpu([bodies[i] for i in on_cpu], [params[i] for i in on_cpu], task, duration) if on_cpu else None
         outputs, done = [], 0.0
         for n, (key, _) in enumerate(work):
             outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
@@ -522,6 +540,24 @@ class Engine:
         if self.verbose and work:
             report(len(work) - 1)
         outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
+        if cpu_jobs is not None:
+            for (k, rows, _), future in cpu_jobs:
+                r = future.result()
+                i = on_cpu[k]
+                fitness[i][rows] = [f for f, _ in r]
+                if r:
+                    samples[i][rows] = np.stack([x for _, x in r])
+            n_cpu = sum(len(params[i]) for i in on_cpu)
+            if self.verbose:
+                now = time.perf_counter() - t1
+                print(f"[mjxevo] C MuJoCo ran {len(on_cpu)} bodies x {n_cpu} episodes, {task} {duration:g} s, "
+                      f"beside the programs: done at {now:.2f} s", flush=True)
+            self.stats.cpu_episodes += n_cpu
+            self.stats.episodes += n_cpu
+            self.stats.padded_episodes += n_cpu
+            self.stats.nonfinite += int(sum(np.sum(~np.isfinite(fitness[i])) for i in on_cpu))
+            self.stats.physics_steps += n_cpu * schedule.num_steps
+            self.stats.sim_seconds += n_cpu * duration
         self.stats.run_s += time.perf_counter() - t1
         for (key, chunk), (f, s, dropped) in zip(work, outputs):
             for k, (i, j) in enumerate(chunk):
@@ -539,6 +575,22 @@ class Engine:
             self.stats.physics_steps += len(chunk) * schedule.num_steps
             self.stats.sim_seconds += len(chunk) * duration
         return EngineResult(fitness, samples)
+
+    def _submit_cpu(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float) -> list:
+        """Start the episodes of `bodies` on C MuJoCo worker processes (their exact models, no template);
+        returns (job, future) pairs."""
+        from mjxevo.sim.cpu_engine import _episodes, episode_jobs, process_pool
+
+        if self._cpu_pool is None:
+            self._cpu_pool = process_pool(self.cpu_workers)
+        jobs = episode_jobs(bodies, params, task, self.semantics, self.physics, duration, self.mjcf, self.cpu_workers)
+        return [(j, self._cpu_pool.submit(_episodes, j[2])) for j in jobs]
+
+    def close(self) -> None:
+        """Stop the C MuJoCo worker processes, if any were started (`cpu_below`)."""
+        if self._cpu_pool is not None:
+            self._cpu_pool.shutdown()
+            self._cpu_pool = None
 
     def _batch(self, ti, chunk, bucket, placements, mats) -> EpisodeBatch:
         H = self.library.templates[ti].num_hinges
