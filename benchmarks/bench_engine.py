@@ -160,7 +160,8 @@ def padding_study(bodies, task, physics, duration, n_bodies, batch, lib, impl="j
         p = np.random.default_rng(0).normal(size=(batch, cpg_network(body).num_params))
         row = {"impl": impl, "hinges": body.num_hinges, "exact_geoms": int(sum(slots))}
         for name, library in (("padded", lib), ("exact", exact_lib)):
-            eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl)
+            eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl,
+                         cpu_below=0)  # one body: the engine's own time, not C MuJoCo's
             eng.evaluate([body], [p], task, duration=duration)
             eng.stats = type(eng.stats)()
             t0 = time.perf_counter()

@@ -69,7 +69,7 @@ def main() -> None:
         # one engine per (engine, physics, semantics): a sweep of both tasks has two of a kind
         engines = {f"{k[0]}#{n}": dataclasses.asdict(e.stats) for n, (k, e) in enumerate(sweep.engines.items())}
         result["engines"] = engines
-        result["warp_steps_per_call"] = sorted({e.warp_steps_per_call for e in sweep.engines.values() if e.impl == "warp"})
+        result["warp_steps_per_call"] = sorted({e.warp_steps_per_call for e in sweep.engines.values() if getattr(e, "impl", None) == "warp"})
         result["compile_s"] = sum(e["compile_s"] for e in engines.values())
         result["generations"].append({"generation": g, "wall_s": wall, "compile_s": result["compile_s"] - compiled, **stats})
         compiled = result["compile_s"]

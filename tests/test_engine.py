@@ -379,11 +379,12 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
     rng = np.random.default_rng(3)
     bodies = [golden, chain, other]
     params = [rng.normal(size=(n, cpg_network(b).num_params)) for b, n in zip(bodies, (3, 3, 2))]
-    try:
+    with hybrid:
         res = hybrid.evaluate(bodies, params, "navigation", duration=1.0)
-    finally:
-        hybrid.close()
-    assert hybrid.stats.cpu_episodes == 3 and hybrid.stats.episodes == 8
+        assert hybrid.stats.cpu_episodes == 3 and hybrid.stats.episodes == 8
+        pinned = hybrid.evaluate([chain], [params[1]], "navigation", duration=1.0, templates=[hybrid.placement(chain).template])
+        assert hybrid.stats.cpu_episodes == 3  # a pinned template keeps the body on the engine
+    assert hybrid._cpu_pool is None
     gpu_only = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0)
     ref = gpu_only.evaluate(bodies, params, "navigation", duration=1.0)
     assert gpu_only.stats.cpu_episodes == 0
@@ -394,3 +395,13 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
     np.testing.assert_array_equal(res.fitness[1], cpu.fitness[0])
     np.testing.assert_array_equal(res.samples[1], cpu.samples[0])
     assert res.samples[1].shape == ref.samples[1].shape and np.ptp(res.samples[1][:, :, 0]) > 1e-4
+    assert not np.array_equal(pinned.samples[0], cpu.samples[0])  # the pinned call ran the engine's program
+
+
+def test_c_mujoco_workers_do_not_import_jax():
+    """The worker side (`cpu_pool`) loads MuJoCo only: a spawned worker must not bring JAX up."""
+    import subprocess
+    import sys
+
+    code = "import sys, mjxevo.sim.cpu_pool; assert 'jax' not in sys.modules and 'warp' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)

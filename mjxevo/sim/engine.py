@@ -26,6 +26,7 @@ import threading
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -39,6 +40,7 @@ from mjxevo.body.tree import Body
 from mjxevo.brain.cpg import cpg_network, rk4_map, weight_matrix
 from mjxevo.config import REFERENCE_PHYSICS, Physics, Semantics, check_task, semantics as make_semantics
 from mjxevo.model import mjcf
+from mjxevo.sim import cpu_pool
 from mjxevo.sim.hinge_trees import MAX_NON_CORE_MODULES
 from mjxevo.sim.rollout import WARP_DROPPED, EpisodeBatch, make_rollout, placed, warp_data
 from mjxevo.sim.templates import Placement, TemplateLibrary, merge_groups, node_boxes, place, template_mjcf
@@ -287,7 +289,7 @@ class Engine:
         # not on CPUs (throughput-bound: padding costs in proportion).
         self.merge_below = merge_below if merge_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_MERGE_BELOW)
         self.cpu_below = cpu_below if cpu_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_CPU_BELOW)
-        self.cpu_workers = cpu_workers or max(1, (os.cpu_count() or 2) - 1)  # one core stays with this process's host loop
+        self.cpu_workers = cpu_workers or cpu_pool.default_workers(spare=1)  # one core stays with this process's host loop
         self._cpu_pool = None
         self.stats = EngineStats()
         self._c_models: dict[int, mujoco.MjModel] = {}
@@ -495,8 +497,9 @@ class Engine:
             groups.setdefault(pl.template, []).extend((i, j) for j in range(len(p)))
         fitness = [np.empty(len(p)) for p in params]
         samples = [np.empty((len(p), schedule.num_samples, 7)) for p in params]
-        small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below]
-        on_cpu = sorted({i for ti in small for i, _ in groups.pop(ti)})  # bodies whose group runs on C MuJoCo
+        # Bodies whose group runs on C MuJoCo; pinned templates keep every body on the engine.
+        small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below] if templates is None else []
+        on_cpu = sorted({i for ti in small for i, _ in groups.pop(ti)})
         work = []  # (program key, chunk of (body, row) pairs)
         cap = self.buckets[-1]
         for ti, episodes in sorted(groups.items()):
@@ -529,24 +532,25 @@ class Engine:
         # launches every step from the host.) Verbose timing waits for a program only once the next is
         # queued, so the device stays busy; each line is the time since the previous line (the first:
         # since the first call returned), host work included.
-        cpu_jobs = self._submit_cpu([bodies[i] for i in on_cpu], [params[i] for i in on_cpu], task, duration) if on_cpu else None
-        outputs, done = [], 0.0
-        for n, (key, _) in enumerate(work):
-            outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
-            if n == 0:
-                done = time.perf_counter() - t1
-            if self.verbose and n:
-                report(n - 1)
-        if self.verbose and work:
-            report(len(work) - 1)
-        outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
-        if cpu_jobs is not None:
-            for (k, rows, _), future in cpu_jobs:
-                r = future.result()
-                i = on_cpu[k]
-                fitness[i][rows] = [f for f, _ in r]
-                if r:
-                    samples[i][rows] = np.stack([x for _, x in r])
+        cpu_jobs = self._submit_cpu([bodies[i] for i in on_cpu], [params[i] for i in on_cpu], task, duration) if on_cpu else []
+        try:
+            outputs, done = [], 0.0
+            for n, (key, _) in enumerate(work):
+                outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
+                if n == 0:
+                    done = time.perf_counter() - t1
+                if self.verbose and n:
+                    report(n - 1)
+            if self.verbose and work:
+                report(len(work) - 1)
+            outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
+            cpu_results = self._collect_cpu(cpu_jobs)
+        except BaseException:
+            self._abandon_cpu(cpu_jobs)
+            raise
+        if on_cpu:
+            for ((k, rows, _), _), r in zip(cpu_jobs, cpu_results):
+                cpu_pool.fill(fitness, samples, on_cpu[k], rows, r)
             n_cpu = sum(len(params[i]) for i in on_cpu)
             if self.verbose:
                 now = time.perf_counter() - t1
@@ -579,18 +583,36 @@ class Engine:
     def _submit_cpu(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float) -> list:
         """Start the episodes of `bodies` on C MuJoCo worker processes (their exact models, no template);
         returns (job, future) pairs."""
-        from mjxevo.sim.cpu_engine import _episodes, episode_jobs, process_pool
-
         if self._cpu_pool is None:
-            self._cpu_pool = process_pool(self.cpu_workers)
-        jobs = episode_jobs(bodies, params, task, self.semantics, self.physics, duration, self.mjcf, self.cpu_workers)
-        return [(j, self._cpu_pool.submit(_episodes, j[2])) for j in jobs]
+            self._cpu_pool = cpu_pool.process_pool(self.cpu_workers)
+        jobs = cpu_pool.episode_jobs(bodies, params, task, self.semantics, self.physics, duration, self.mjcf, self.cpu_workers)
+        return [(j, self._cpu_pool.submit(cpu_pool.episodes, j[2])) for j in jobs]
+
+    def _collect_cpu(self, jobs: list) -> list:
+        try:
+            return [future.result() for _, future in jobs]
+        except BrokenProcessPool as e:
+            raise RuntimeError("mjxevo: a C MuJoCo worker process died (out of memory?); Engine(cpu_below=0) "
+                               "keeps every body on the engine") from e
+
+    def _abandon_cpu(self, jobs: list) -> None:
+        """After an error: drop the call's pending C MuJoCo jobs, and a pool that broke."""
+        for _, future in jobs:
+            future.cancel()
+        if jobs and any(f.done() and not f.cancelled() and isinstance(f.exception(), BrokenProcessPool) for _, f in jobs):
+            self.close()
 
     def close(self) -> None:
         """Stop the C MuJoCo worker processes, if any were started (`cpu_below`)."""
         if self._cpu_pool is not None:
-            self._cpu_pool.shutdown()
+            self._cpu_pool.shutdown(wait=False, cancel_futures=True)
             self._cpu_pool = None
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def _batch(self, ti, chunk, bucket, placements, mats) -> EpisodeBatch:
         H = self.library.templates[ti].num_hinges
