@@ -20,7 +20,7 @@ from mjxevo.sim.timing import episode_schedule
 
 
 class CpuEngine:
-    """`workers` processes (default: all cores; 1 = in this process)."""
+    """`workers` processes (default: the cores this process may use, at most 32; 1 = in this process)."""
 
     def __init__(self, physics: Physics = REFERENCE_PHYSICS, semantics: Semantics | None = None, workers: int | None = None):
         self.physics = physics

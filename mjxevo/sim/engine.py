@@ -14,6 +14,11 @@ its compiled code. Compile time is measured separately from run time (`EngineSta
 
 `impl` picks MJX's implementation: "jax" (default) or "warp" (MuJoCo Warp; the template's robot
 fields are Warp's per-world model fields, and Warp's kernels are cached next to JAX's programs).
+
+`cpu_below` (default 4 on a GPU, 0 on a CPU): a template group of fewer bodies runs on C MuJoCo worker
+processes (`cpu_pool`, `cpu_workers` of them) while the programs run, since on a GPU a small group's
+program takes about as long as a large one's. Call `close()` (or use the engine as a context manager)
+to stop the workers.
 """
 
 from __future__ import annotations
@@ -478,7 +483,8 @@ class Engine:
         templates: Sequence[int] | None = None,
     ) -> EngineResult:
         """Simulate every (body, parameter row) pair; params[i] has shape (n_i, P_i) for body i.
-        `templates` pins each body's template (default: `assign`)."""
+        `templates` pins each body's template (default: `assign`) and keeps every body on the engine
+        (no `cpu_below` groups)."""
         check_task(task)
         params = check_params(bodies, params)
         duration = float(duration if duration is not None else self.semantics.duration(task))
