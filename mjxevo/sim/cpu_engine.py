@@ -49,17 +49,12 @@ class CpuEngine:
             results = list(self._pool.map(episodes, [j for _, _, j in jobs]))
         self.stats.run_s += time.perf_counter() - t0
         schedule = episode_schedule(duration, self.physics.timestep)
-        steps = schedule.num_steps
         fitness = [np.empty(len(p)) for p in params]
         samples = [np.empty((len(p), schedule.num_samples, 7)) for p in params]
         for (i, rows, _), r in zip(jobs, results):
             fill(fitness, samples, i, rows, r)
-        n = sum(len(f) for f in fitness)
-        self.stats.episodes += n
-        self.stats.padded_episodes += n
-        self.stats.physics_steps += n * steps
-        self.stats.sim_seconds += n * duration
-        self.stats.nonfinite += int(sum(np.sum(~np.isfinite(f)) for f in fitness))
+        for f in fitness:
+            self.stats.count(f, len(f), schedule.num_steps, duration)
         return EngineResult(fitness, samples)
 
     def __enter__(self) -> CpuEngine:

@@ -120,6 +120,16 @@ class EngineStats:
     traces_built: int = 0  # rollouts traced, once per (template, task, duration) for any bucket
     traces_loaded: int = 0  # rollout traces loaded from the cache instead
 
+    def count(self, fitness: np.ndarray, padded: int, steps_each: int, duration: float) -> None:
+        """Count the episodes whose fitness this is, run in `padded` slots, each `steps_each` physics
+        steps and `duration` simulated seconds."""
+        n = len(fitness)
+        self.episodes += n
+        self.padded_episodes += padded
+        self.nonfinite += int(np.sum(~np.isfinite(fitness)))
+        self.physics_steps += n * steps_each
+        self.sim_seconds += n * duration
+
 
 @dataclasses.dataclass(frozen=True)
 class EngineResult:
@@ -563,27 +573,20 @@ class Engine:
                 print(f"[mjxevo] C MuJoCo ran {len(on_cpu)} bodies x {n_cpu} episodes, {task} {duration:g} s, "
                       f"beside the programs: done at {now:.2f} s", flush=True)
             self.stats.cpu_episodes += n_cpu
-            self.stats.episodes += n_cpu
-            self.stats.padded_episodes += n_cpu
-            self.stats.nonfinite += int(sum(np.sum(~np.isfinite(fitness[i])) for i in on_cpu))
-            self.stats.physics_steps += n_cpu * schedule.num_steps
-            self.stats.sim_seconds += n_cpu * duration
+            for i in on_cpu:
+                self.stats.count(fitness[i], len(fitness[i]), schedule.num_steps, duration)
         self.stats.run_s += time.perf_counter() - t1
         for (key, chunk), (f, s, dropped) in zip(work, outputs):
             for k, (i, j) in enumerate(chunk):
                 fitness[i][j] = f[k]
                 samples[i][j] = s[k]
-            self.stats.episodes += len(chunk)
-            self.stats.padded_episodes += key[1]
-            self.stats.nonfinite += int(np.sum(~np.isfinite(f[: len(chunk)])))
+            self.stats.count(f[: len(chunk)], key[1], schedule.num_steps, duration)
             n_dropped = int(np.sum(dropped[: len(chunk)]))
             self.stats.dropped += n_dropped
             if n_dropped and not self._warned_dropped:
                 self._warned_dropped = True
                 warnings.warn(f"mjxevo: MuJoCo Warp dropped contacts or constraint rows in {n_dropped} "
                               f"episodes (scored -inf); raise engine.MAX_FLOOR_CONTACTS (WARP_CONTACTS with self-collision)", stacklevel=2)
-            self.stats.physics_steps += len(chunk) * schedule.num_steps
-            self.stats.sim_seconds += len(chunk) * duration
         return EngineResult(fitness, samples)
 
     def _submit_cpu(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float) -> list:
