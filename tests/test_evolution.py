@@ -16,7 +16,7 @@ from mjxevo.body import genotype as G
 from mjxevo.brain import brain_layout, extract_params
 from mjxevo.config import experiment_from_mapping
 from mjxevo.evolve import population as P
-from mjxevo.evolve.run import Sweep, _engine_key, parse_seeds
+from mjxevo.evolve.run import Sweep, engine_key, parse_seeds
 from mjxevo.sim.engine import EngineResult
 
 ROOT = Path(__file__).parent.parent
@@ -46,7 +46,7 @@ def _config(**over):
 def _sweep(tmp_path, configs_seeds, name="out", **kw):
     engines = {}
     for c, _ in configs_seeds:
-        engines.setdefault(_engine_key(c), FakeEngine())
+        engines.setdefault(engine_key(c), FakeEngine())
     return Sweep(configs_seeds, tmp_path / name, progress=False, engines=engines, **kw)
 
 
@@ -201,12 +201,14 @@ def test_same_seed_same_results_and_in_process_resume(tmp_path):
         s.close()
 
 
-def test_learning_does_not_depend_on_batch_mates():
-    # learners of every run in the process share one RevDE batch, padded to the widest brain; a robot
-    # learns the same alone as beside a wider one (so a run in a sweep equals the run alone)
+def test_learning_does_not_depend_on_batch_mates(monkeypatch):
+    # learners of every run in the process share one RevDE batch, padded to the widest brain and to a
+    # power-of-two robot count; a robot learns the same alone and unpadded as beside wider ones in any
+    # padding (so a run in a sweep equals the run alone)
     import jax
 
     from mjxevo.body import develop
+    from mjxevo.evolve import learning
     from mjxevo.evolve.learning import LearnJob, learn
 
     db, rng = G.innovation_database(), np.random.default_rng(3)
@@ -219,19 +221,29 @@ def test_learning_does_not_depend_on_batch_mates():
     assert wide > narrow
     brain = np.random.default_rng(4).normal(size=6762)
 
-    def individuals():
-        return [P.Individual(i, 1, (), g, develop(g), brain.copy()) for i, g in enumerate((g1, g2))]
+    def individuals(n_wide):
+        return [P.Individual(i, 1, (), g, develop(g), brain.copy()) for i, g in enumerate([g1] + [g2] * n_wide)]
+
+    def learn_all(inds):
+        keys = [jax.random.key(11 + i) for i in range(len(inds))]
+        learn([LearnJob(i, k) for i, k in zip(inds, keys)], cfg.learning, FakeEngine(), "rotation", 1.0)
 
     cfg = _config()
-    alone, paired = individuals()[:1], individuals()
-    keys = [jax.random.key(11), jax.random.key(12)]
-    learn([LearnJob(i, k) for i, k in zip(alone, keys)], cfg.learning, FakeEngine(), "rotation", 1.0)
-    learn([LearnJob(i, k) for i, k in zip(paired, keys)], cfg.learning, FakeEngine(), "rotation", 1.0)
-    a, b = alone[0], paired[0]
+    alone, paired, crowded = individuals(0), individuals(1), individuals(learning.MIN_ROBOTS)
+    with monkeypatch.context() as m:  # no padding at all: 1 robot, its own width
+        m.setattr(learning, "MIN_ROBOTS", 1)
+        m.setattr(learning, "MIN_WIDTH", 1)
+        learn_all(alone)
+    assert learning.shape_bucket(len(crowded), learning.MIN_ROBOTS) > learning.shape_bucket(2, learning.MIN_ROBOTS)
+    learn_all(paired)
+    learn_all(crowded)
+    a = alone[0]
     assert a.final_fitness > a.starting_fitness
-    assert (a.starting_fitness, a.final_fitness) == (b.starting_fitness, b.final_fitness)
-    np.testing.assert_array_equal(a.saved_brain, b.saved_brain)
-    np.testing.assert_array_equal(a.learning_curve, b.learning_curve)
+    for b in (paired[0], crowded[0]):
+        assert (a.starting_fitness, a.final_fitness) == (b.starting_fitness, b.final_fitness)
+        np.testing.assert_array_equal(a.saved_brain, b.saved_brain)
+        np.testing.assert_array_equal(a.learning_curve, b.learning_curve)
+    np.testing.assert_array_equal(paired[1].saved_brain, crowded[1].saved_brain)  # the wide robot too
 
 
 def test_existing_output_needs_resume(tmp_path):

@@ -378,7 +378,7 @@ def test_jit_ask_tell_match_eager():
     key = jax.random.key(22)
     s_e, c_e = strategy.ask(state, key)
     s_j, c_j = jax.jit(strategy.ask)(state, key)
-    np.testing.assert_array_equal(c_e, c_j)
+    np.testing.assert_allclose(c_e, c_j, rtol=1e-6, atol=1e-7)  # jit may fuse the mixing into FMAs
     t_e = strategy.tell(s_e, c_e, fn(c_e))
     t_j = jax.jit(strategy.tell)(s_j, c_j, fn(c_j))
     for a, b in zip(jax.tree_util.tree_leaves(t_e), jax.tree_util.tree_leaves(t_j)):
@@ -386,6 +386,34 @@ def test_jit_ask_tell_match_eager():
     init_j = jax.jit(strategy.init)(key, jnp.zeros(D), full_mask())
     init_e = strategy.init(key, jnp.zeros(D), full_mask())
     np.testing.assert_array_equal(init_j[1], init_e[1])
+
+
+def test_vmapped_steps_do_not_depend_on_the_batch_size():
+    # a run's robots share a RevDE batch with its sweep's, padded to a power of two: a robot's
+    # candidates must be the same bits in a batch of any size (a dot in the mixing was not)
+    W = 32  # the width `learn` pads to (at D = 8 the dot happened to agree)
+    strategy = RevDE(num_params=W)
+    fn = jax.vmap(sphere(jnp.ones(W)))
+    mask = full_mask(W).at[W - 7 :].set(False)
+    inherited = jax.random.normal(jax.random.key(30), (W,))
+    ask, tell = jax.jit(jax.vmap(strategy.ask)), jax.jit(jax.vmap(strategy.tell))
+
+    def first_robot(B):
+        with jax.enable_x64(True):
+            keys = jnp.stack([jax.random.key(31)] * B)
+            rep = lambda x: jnp.stack([jnp.asarray(x, jnp.float64)] * B)
+            state, batch = jax.jit(jax.vmap(strategy.init))(keys, rep(inherited), jnp.stack([mask] * B))
+            out = []
+            for g in range(1, 4):
+                state = tell(state, batch, fn(batch))
+                state, batch = ask(state, jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, g))
+                out.append(np.asarray(batch[0]))
+            return np.stack(out)
+
+    # (a batch of 1 compiles differently, XLA drops the unit axis; `learn` pads to at least 32)
+    two = first_robot(2)
+    for B in (3, 32, 64):
+        np.testing.assert_array_equal(first_robot(B), two)
 
 
 def test_bad_batch_size_and_shapes_rejected():

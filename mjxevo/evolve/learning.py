@@ -16,6 +16,15 @@ from mjxevo.evolve.population import Individual
 from mjxevo.learn.revde import RevDE, optimize_many
 
 
+MIN_ROBOTS = 32  # smallest padded robot count of a RevDE batch: a run's 25 newborns, most of its 50 first
+MIN_WIDTH = 32  # smallest padded parameter width: every ≤ 10-module brain seen had fewer parameters
+
+
+def shape_bucket(n: int, minimum: int) -> int:
+    """n rounded up to a power of two, at least `minimum`."""
+    return max(minimum, 1 << max(n - 1, 0).bit_length())
+
+
 class Evaluator(Protocol):
     def evaluate(self, bodies, params, task, duration=None): ...
 
@@ -46,12 +55,17 @@ def learn(jobs: Sequence[LearnJob], learning: LearningConfig, engine: Evaluator,
         return 0
     layouts = [brain_layout(j.individual.body) for j in learners]
     sizes = [lay.num_params for lay in layouts]
-    D = max(sizes)
-    inherited = np.zeros((len(learners), D))
-    mask = np.zeros((len(learners), D), dtype=bool)
+    # RevDE's jitted steps are compiled per (robots, width): padded to powers of two, a run compiles a
+    # few shapes once instead of new ones every generation. A robot's result does not depend on the
+    # padding (its own row and columns only; tested).
+    B, D = len(learners), shape_bucket(max(sizes), MIN_WIDTH)
+    B_pad = shape_bucket(B, MIN_ROBOTS)
+    inherited = np.zeros((B_pad, D))
+    mask = np.zeros((B_pad, D), dtype=bool)
     for b, (job, lay) in enumerate(zip(learners, layouts)):
         inherited[b, : sizes[b]] = extract_params(lay, job.individual.brain)
         mask[b, : sizes[b]] = True
+    inherited[B:], mask[B:] = inherited[0], mask[0]  # padding rows learn a copy of robot 0, unsimulated
     strategy = RevDE(
         num_params=D,
         popsize=learning.population_size,
@@ -76,16 +90,18 @@ def learn(jobs: Sequence[LearnJob], learning: LearningConfig, engine: Evaluator,
             if out[b, k] > best_fitness[b] or best_samples[b] is None:
                 best_fitness[b], best_samples[b] = out[b, k], res.samples[b][k]
         episodes += out.size
-        return out
+        return np.concatenate([out, np.repeat(out[:1], B_pad - B, axis=0)])
 
-    keys = jax.numpy.stack([j.key for j in learners])
+    keys = jax.numpy.stack([j.key for j in learners] + [learners[0].key] * (B_pad - B))
     result, _ = optimize_many(keys, inherited, mask, evaluate, strategy)
-    best = np.asarray(result.best_params, dtype=np.float64)
+    best = np.asarray(result.best_params, dtype=np.float64)  # whole arrays: one transfer each
+    starting, final = np.asarray(result.starting_fitness), np.asarray(result.final_fitness)
+    curves = np.asarray(result.learning_curve, dtype=np.float64)
     for b, (job, lay) in enumerate(zip(learners, layouts)):
         ind = job.individual
-        ind.starting_fitness = float(result.starting_fitness[b])
-        ind.final_fitness = float(result.final_fitness[b])
-        ind.learning_curve = np.asarray(result.learning_curve[b], dtype=np.float64)
+        ind.starting_fitness = float(starting[b])
+        ind.final_fitness = float(final[b])
+        ind.learning_curve = curves[b]
         ind.saved_brain = write_back(lay, ind.brain, best[b, : sizes[b]])
         ind.best_samples = best_samples[b]
     return episodes

@@ -82,7 +82,8 @@ class Run:
         return jax.random.fold_in(jax.random.fold_in(jax.random.key(self.seed), generation), individual)
 
 
-def _engine_key(config: ExperimentConfig) -> tuple:
+def engine_key(config: ExperimentConfig) -> tuple:
+    """Runs whose configs share this key share one engine (`Sweep.engines`)."""
     return (config.engine, config.physics, config.semantics)
 
 
@@ -183,7 +184,7 @@ class Sweep:
         groups: dict[tuple, list[tuple[Run, Individual]]] = {}
         for run in active:
             c = run.config
-            key = (_engine_key(c), c.task, c.episode_duration, c.learning)
+            key = (engine_key(c), c.task, c.episode_duration, c.learning)
             groups.setdefault(key, []).extend((run, ind) for ind in newborn[run.name])
         episodes = 0
         for (ekey, task, duration, learning), members in groups.items():

@@ -198,8 +198,9 @@ class RevDE:
         theta1 = theta0[perm1]
         theta2 = theta0[perm2]
         thetas = jnp.stack([theta0, theta1, theta2])  # (3, P, D)
-        R = jnp.asarray(mixing_matrix(self.F), dtype=theta0.dtype)
-        y = jnp.einsum("ij,jpd->ipd", R, thetas).reshape(3 * P, D)
+        R = np.asarray(mixing_matrix(self.F))
+        # written out, not a matmul: a dot's summation order depends on the batch it is vmapped over
+        y = jnp.stack([R[i, 0] * theta0 + R[i, 1] * theta1 + R[i, 2] * theta2 for i in range(3)]).reshape(3 * P, D)
         parents = thetas.reshape(3 * P, D)
         candidates = jnp.where(state.mask, jnp.where(take_mutant, y, parents), 0.0)
         chex.assert_shape(candidates, (self.num_candidates, D))
@@ -308,6 +309,11 @@ def _tell_many(strategy: RevDE, state: RevDEState, candidates: jax.Array, fitnes
     return jax.vmap(strategy.tell)(state, candidates, fitness)
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _result_many(strategy: RevDE, state: RevDEState) -> RevDEResult:
+    return jax.vmap(strategy.result)(state)
+
+
 _fold_in_many = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
 
 
@@ -370,5 +376,5 @@ def optimize_many(
     strategy = strategy if strategy is not None else RevDE(num_params=int(np.shape(inherited)[-1]))
     chex.assert_shape(keys, (B,))
     chex.assert_shape([np.asarray(inherited), np.asarray(mask)], (B, strategy.num_params))
-    return _learn(strategy, _init_many, _ask_many, _tell_many, jax.vmap(strategy.result),
+    return _learn(strategy, _init_many, _ask_many, _tell_many, functools.partial(_result_many, strategy),
                   lambda g: _fold_in_many(keys, g), inherited, mask, evaluate_fn)
