@@ -17,7 +17,7 @@ from mjxevo.learn.revde import RevDE, optimize_many
 
 
 MIN_ROBOTS = 32  # smallest padded robot count of a RevDE batch: a run's 25 newborns, most of its 50 first
-MIN_WIDTH = 32  # smallest padded parameter width: every ≤ 10-module brain seen had fewer parameters
+MIN_WIDTH = 32  # smallest padded parameter width: 1,500 drifted 10-module bodies had at most 24 parameters
 
 
 def shape_bucket(n: int, minimum: int) -> int:
