@@ -53,6 +53,8 @@ class RoundTimer:
         self.generation = 0
 
     def __getattr__(self, attr: str):  # stats, impl, close, ... of the engine
+        if attr == "engine" or attr.startswith("__"):  # not set yet (copy, pickle): no recursion
+            raise AttributeError(attr)
         return getattr(self.engine, attr)
 
     def evaluate(self, bodies, params, task, duration=None):
@@ -148,9 +150,14 @@ def main() -> None:
             engines[engine_key(c)] = RoundTimer(make_engine(c, verbose=True), f"{c.engine}#{len(engines)}", rounds,
                                                 deadline, after_round)
     # the learning groups of a generation, as Sweep.step forms them, and their engine calls
-    groups = {}
+    groups, learning = {}, {}
     for c in configs:
-        groups[(engines[engine_key(c)].name, c.task, c.episode_duration)] = c.learning.generations
+        key = (engines[engine_key(c)].name, c.task, c.episode_duration)
+        # Sweep.step also splits by learning settings; the rounds here are keyed without them
+        if learning.setdefault(key, c.learning) != c.learning:
+            p.error(f"{c.name}: learning settings differ from another config of the same engine, task and duration; "
+                    "time such configs in separate benchmarks")
+        groups[key] = c.learning.generations
     out_dir = Path(tempfile.mkdtemp(prefix="mjxevo-bench-"))
     sweep = Sweep(runs, out_dir, progress=False, verbose=True, engines=engines)
     gens = configs[0].evolution.generations

@@ -2,12 +2,14 @@
 
     python benchmarks/warp_launches.py --task rotation --templates 0 1 2 3 --out benchmarks/results/warp_launches_cpu.json
 
-A latency-bound step (a RevDE round's batch on a GPU) costs about (launches) x (time per graph node),
-so this says how far below its ~0.6-0.9 ms a step could go without changing MuJoCo Warp. `wp.launch`
-is replaced by a counter, so nothing is compiled or run; a CUDA-graph loop (`wp.capture_while`, the
-solver's iterations) and a conditional (`wp.capture_if`) run their body once, and the body's launches
-are reported per iteration. Launches of zero-size kernels (flex, cameras, lights: none in these
-models) are left out, as `warp.launch` launches nothing for them, and listed apart.
+A latency-bound step (a RevDE round's batch on a GPU) costs about (graph nodes) x (time per node),
+so this says how far below its ~0.6-0.9 ms a step could go without changing MuJoCo Warp.
+`wp.launch` (and `launch_tiled`, through warp's own `launch`), array memsets (`zero_`, `fill_`) and
+`wp.copy` are replaced by counters, so no kernel is compiled or run; a CUDA-graph loop
+(`wp.capture_while`, the solver's iterations) and a conditional (`wp.capture_if`) run their body
+once, and the body's launches are reported per iteration (its memsets are counted once). Launches of
+zero-size kernels (flex, cameras, lights: none in these models) are left out, as `warp.launch`
+launches nothing for them, and listed apart.
 """
 
 from __future__ import annotations
@@ -60,9 +62,22 @@ def main() -> None:
         if on_true is not None:
             on_true(**kwargs)
 
+    memory = collections.Counter()  # memsets and copies: graph nodes too
+
+    def counted(name):
+        def op(*args, **kwargs):
+            memory[name] += 1
+        return op
+
     for info in pkgutil.iter_modules(_src.__path__):  # every MuJoCo Warp module's `wp` is warp itself
         importlib.import_module(f"{_src.__name__}.{info.name}")
-    wp.launch, wp.capture_while, wp.capture_if = launch, capture_while, capture_if
+    from warp._src import context
+
+    # wp.launch_tiled calls context.launch, not wp.launch
+    wp.launch = context.launch = launch
+    wp.capture_while, wp.capture_if = capture_while, capture_if
+    wp.array.zero_, wp.array.fill_ = counted("zero_"), counted("fill_")
+    wp.copy = context.copy = counted("copy")
 
     physics = fast_physics(a.task)
     engine = Engine(physics=physics, semantics=semantics("reference"), impl="jax", library=TemplateLibrary.build(*GPU_LIBRARY))
@@ -76,6 +91,7 @@ def main() -> None:
         d = mjw.make_data(mjm, nworld=1, nconmax=MAX_FLOOR_CONTACTS, njmax=4 * MAX_FLOOR_CONTACTS + 2 * mjm.njnt)
         counts.clear()
         skipped.clear()
+        memory.clear()
         in_loops["n"] = 0
         mjw.step(m, d)
         total = sum(counts.values())
@@ -83,6 +99,7 @@ def main() -> None:
                "solver_iterations": int(mjm.opt.iterations), "launches_outside_solver_loop": total - in_loops["n"],
                "launches_per_solver_iteration": in_loops["n"],
                "launches_per_step_at_max_iterations": total - in_loops["n"] + int(mjm.opt.iterations) * in_loops["n"],
+               "memsets_and_copies_per_step": sum(memory.values()), "memory_ops": dict(memory),
                "top": counts.most_common(12), "zero_size_skipped": sorted(skipped)}
         result["rows"].append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "top"}), flush=True)

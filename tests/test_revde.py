@@ -410,7 +410,7 @@ def test_vmapped_steps_do_not_depend_on_the_batch_size():
                 out.append(np.asarray(batch[0]))
             return np.stack(out)
 
-    # (a batch of 1 compiles differently, XLA drops the unit axis; `learn` pads to at least 32)
+    # (a batch of 1 may compile differently, XLA drops the unit axis; `learn` pads to at least 32)
     two = first_robot(2)
     for B in (3, 32, 64):
         np.testing.assert_array_equal(first_robot(B), two)

@@ -200,7 +200,8 @@ class RevDE:
         thetas = jnp.stack([theta0, theta1, theta2])  # (3, P, D)
         R = np.asarray(mixing_matrix(self.F))
         # written out, not a matmul: a dot's summation order depends on the batch it is vmapped over
-        y = jnp.stack([R[i, 0] * theta0 + R[i, 1] * theta1 + R[i, 2] * theta2 for i in range(3)]).reshape(3 * P, D)
+        r = [[float(x) for x in row] for row in R]  # Python floats: weakly typed, theta0's dtype
+        y = jnp.stack([r[i][0] * theta0 + r[i][1] * theta1 + r[i][2] * theta2 for i in range(3)]).reshape(3 * P, D)
         parents = thetas.reshape(3 * P, D)
         candidates = jnp.where(state.mask, jnp.where(take_mutant, y, parents), 0.0)
         chex.assert_shape(candidates, (self.num_candidates, D))
