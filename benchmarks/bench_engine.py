@@ -90,11 +90,13 @@ def agreement(run: dict, cpu: dict) -> dict:
             "median_abs_diff": float(np.median(np.abs(e[ok] - c[ok]))), "median_abs_cpu": float(np.median(np.abs(c[ok])))}
 
 
-def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax", cpu_below=None):
-    from mjxevo.sim.engine import DEFAULT_BUCKETS, Engine
+def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax", cpu_below=None,
+               cpu_group_episodes=None):
+    from mjxevo.sim.engine import Engine
 
-    eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or DEFAULT_BUCKETS, library=library,
-                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below, impl=impl, cpu_below=cpu_below)
+    eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or None, library=library,
+                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below, impl=impl, cpu_below=cpu_below,
+                 cpu_group_episodes=cpu_group_episodes)
     t0 = time.perf_counter()
     try:
         res = eng.evaluate(bodies, params, task, duration=duration)
@@ -123,6 +125,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "padded_fraction": s2["padded_episodes"] / s2["episodes"],
         "merge_below": eng.merge_below,
         "cpu_below": eng.cpu_below,
+        "cpu_group_episodes": eng.cpu_group_episodes,
         "cpu_episodes": s2["cpu_episodes"],
         "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
         "templates_used": len(groups),
@@ -161,7 +164,7 @@ def padding_study(bodies, task, physics, duration, n_bodies, batch, lib, impl="j
         row = {"impl": impl, "hinges": body.num_hinges, "exact_geoms": int(sum(slots))}
         for name, library in (("padded", lib), ("exact", exact_lib)):
             eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl,
-                         cpu_below=0)  # one body: the engine's own time, not C MuJoCo's
+                         cpu_below=0, cpu_group_episodes=0)  # one body: the engine's own time, not C MuJoCo's
             eng.evaluate([body], [p], task, duration=duration)
             eng.stats = type(eng.stats)()
             t0 = time.perf_counter()
@@ -248,6 +251,8 @@ def main() -> None:
     p.add_argument("--merge-below", type=int, nargs="*", default=[None], help="engine merge_below values to time, in turn (default: the engine's)")
     p.add_argument("--impl", nargs="+", default=["jax"], choices=["jax", "warp"], help="MJX implementations to time, in turn")
     p.add_argument("--cpu-below", type=int, nargs="*", default=[None], help="engine cpu_below values to time, in turn (default: the engine's)")
+    p.add_argument("--cpu-group-episodes", type=int, nargs="*", default=[None],
+                   help="engine cpu_group_episodes values to time, in turn (default: the engine's)")
     p.add_argument("--once", action="store_true", help="one engine call (throughput from its wall time less compile time)")
     p.add_argument("--max-hinges", type=int, default=None, help="template library: most hinges of a template (default: the engine's for the backend)")
     p.add_argument("--slack", type=float, default=None, help="template library: hinge slack of the tiered cover")
@@ -289,8 +294,9 @@ def main() -> None:
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
         runs = []
-        for impl, mb, cb in [(i, m, c) for i in a.impl for m in a.merge_below for c in a.cpu_below]:
-            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb, impl=impl, cpu_below=cb))
+        for impl, mb, cb, cg in [(i, m, c, g) for i in a.impl for m in a.merge_below for c in a.cpu_below for g in a.cpu_group_episodes]:
+            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb, impl=impl,
+                                   cpu_below=cb, cpu_group_episodes=cg))
             print("engine:", json.dumps({k: v for k, v in runs[-1].items() if k != "fitness"}), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs

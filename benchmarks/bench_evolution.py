@@ -101,6 +101,8 @@ def main() -> None:
     p.add_argument("--engine", choices=ENGINES, default=None, help="override the configs' engine")
     p.add_argument("--deadline-s", type=float, default=None,
                    help="start no RevDE round after this many seconds; estimate the unfinished generation")
+    p.add_argument("--cpu-below", type=int, default=None, help="Engine cpu_below (default: the engine's)")
+    p.add_argument("--cpu-group-episodes", type=int, default=None, help="Engine cpu_group_episodes (default: the engine's)")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     if a.generations < 1:
@@ -147,8 +149,12 @@ def main() -> None:
     engines: dict = {}
     for c in configs:  # one engine per (engine, physics, semantics), as Sweep makes them
         if engine_key(c) not in engines:
-            engines[engine_key(c)] = RoundTimer(make_engine(c, verbose=True), f"{c.engine}#{len(engines)}", rounds,
-                                                deadline, after_round)
+            options = {k: v for k, v in (("cpu_below", a.cpu_below), ("cpu_group_episodes", a.cpu_group_episodes)) if v is not None}
+            engine = make_engine(c, verbose=True, **(options if c.engine != "cpu" else {}))
+            engines[engine_key(c)] = RoundTimer(engine, f"{c.engine}#{len(engines)}", rounds, deadline, after_round)
+            for k in ("cpu_below", "cpu_group_episodes"):
+                if hasattr(engine, k):
+                    result.setdefault("engine_options", {})[k] = getattr(engine, k)
     # the learning groups of a generation, as Sweep.step forms them, and their engine calls
     groups, learning = {}, {}
     for c in configs:

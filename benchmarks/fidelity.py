@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> None:
 
         engine = Engine(physics=physics, semantics=semantics("reference"), merge_below=args.merge_below, buckets=tuple(args.buckets),
                         library=TemplateLibrary.build(args.max_hinges, args.slack), verbose=True,
-                        cpu_below=0)  # every pair on the engine under study, none on C MuJoCo
+                        cpu_below=0, cpu_group_episodes=0)  # every pair on the engine under study, none on C MuJoCo
         bodies = [develop(G.deserialize(t)) for t, _ in pairs]
         res = engine.evaluate(bodies, [p[None, :] for _, p in pairs], args.task, duration=args.duration)
         fitness = [float(f[0]) for f in res.fitness]

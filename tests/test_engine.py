@@ -374,7 +374,8 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
 
     other = build_body([(T.CORE, -1, -1, 0), (T.HINGE, 0, 0, 0), (T.HINGE, 0, 2, 0), (T.HINGE, 0, 1, 1)])
     chain = _chain_body()
-    hybrid = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=2, cpu_workers=2)
+    hybrid = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=2, cpu_workers=2,
+                    cpu_group_episodes=0)
     assert hybrid.placement(other).template == hybrid.placement(golden).template != hybrid.placement(chain).template
     rng = np.random.default_rng(3)
     bodies = [golden, chain, other]
@@ -385,7 +386,15 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
         pinned = hybrid.evaluate([chain], [params[1]], "navigation", duration=1.0, templates=[hybrid.placement(chain).template])
         assert hybrid.stats.cpu_episodes == 3  # a pinned template keeps the body on the engine
     assert hybrid._cpu_pool is None
-    gpu_only = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0)
+    # By episodes: the chain's group (3 episodes) is not the largest (5) and fits in 3.
+    with Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0, cpu_workers=2,
+                cpu_group_episodes=3) as by_episodes:
+        again = by_episodes.evaluate(bodies, params, "navigation", duration=1.0)
+        assert by_episodes.stats.cpu_episodes == 3
+    for i in range(3):
+        np.testing.assert_array_equal(again.fitness[i], res.fitness[i])
+    gpu_only = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0,
+                      cpu_group_episodes=0)
     ref = gpu_only.evaluate(bodies, params, "navigation", duration=1.0)
     assert gpu_only.stats.cpu_episodes == 0
     for i in (0, 2):
@@ -396,6 +405,27 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
     np.testing.assert_array_equal(res.samples[1], cpu.samples[0])
     assert res.samples[1].shape == ref.samples[1].shape and np.ptp(res.samples[1][:, :, 0]) > 1e-4
     assert not np.array_equal(pinned.samples[0], cpu.samples[0])  # the pinned call ran the engine's program
+
+
+def test_offloaded_groups(library):
+    """`Engine.offloaded`: groups of fewer than `cpu_below` bodies; then all but the group with the most
+    episodes, smallest first, while their episodes total at most `cpu_group_episodes`."""
+    def groups(*sizes):  # template -> (bodies, episodes each)
+        return {ti: [(ti * 100 + i, j) for i in range(b) for j in range(e)] for ti, (b, e) in enumerate(sizes)}
+
+    def off(gs, below, cap):
+        return Engine(library=library, cache_dir=False, cpu_below=below, cpu_group_episodes=cap).offloaded(gs)
+
+    g = groups((3, 10), (5, 10), (8, 10), (1, 10))  # 30, 50, 80 and 10 episodes
+    assert off(g, 2, 0) == [3]
+    assert off(g, 2, 60) == [3, 0]
+    assert off(g, 2, 80) == [3, 0, 1]
+    assert off(g, 2, 10**6) == [3, 0, 1]  # the largest group stays
+    assert off(g, 0, 9) == [] and off(g, 0, 39) == [3] and off(g, 0, 40) == [3, 0]
+    assert off(g, 9, 0) == [0, 1, 2, 3]  # every group small: all on C MuJoCo, as before
+    assert off(groups((2, 10), (4, 5)), 0, 100) == [0]  # equal episodes: the higher template stays
+    with pytest.raises(ValueError, match="cpu_group_episodes"):
+        Engine(library=library, cache_dir=False, cpu_group_episodes=-1)
 
 
 def test_c_mujoco_workers_do_not_import_jax():

@@ -55,8 +55,12 @@ def test_config_engine_mjx_warp_builds_a_warp_engine(tmp_path, monkeypatch):
 
     monkeypatch.setenv("MJXEVO_CACHE_DIR", str(tmp_path))  # not the user's cache
     smoke = load_experiment(Path(__file__).resolve().parents[1] / "configs" / "smoke.yaml")
-    assert make_engine(dataclasses.replace(smoke, engine="mjx-warp")).impl == "warp"
-    assert make_engine(dataclasses.replace(smoke, engine="mjx")).impl == "jax"
+    warp_engine = make_engine(dataclasses.replace(smoke, engine="mjx-warp"), cpu_group_episodes=7)
+    jax_engine = make_engine(dataclasses.replace(smoke, engine="mjx"))
+    assert warp_engine.impl == "warp" and jax_engine.impl == "jax" and warp_engine.cpu_group_episodes == 7
+    # Warp's finer buckets above 2,048: a sweep's 4,380 episodes pad to 4,608 slots, not 6,144
+    assert (warp_engine.bucket(4380), jax_engine.bucket(4380)) == (4608, 6144)
+    assert (warp_engine.bucket(2048), warp_engine.bucket(2049), warp_engine.bucket(8192)) == (2048, 2560, 8192)
 
 
 def test_flat_body_with_more_contacts_than_the_jax_cap_is_not_dropped(tmp_path):

@@ -87,7 +87,8 @@ def engine_key(config: ExperimentConfig) -> tuple:
     return (config.engine, config.physics, config.semantics)
 
 
-def make_engine(config: ExperimentConfig, verbose: bool = False):
+def make_engine(config: ExperimentConfig, verbose: bool = False, **options):
+    """The config's engine; `options` go to `Engine` (e.g. `cpu_below`, `cpu_group_episodes`; benchmarks)."""
     if config.engine == "cpu":
         from mjxevo.sim.cpu_engine import CpuEngine
 
@@ -95,7 +96,7 @@ def make_engine(config: ExperimentConfig, verbose: bool = False):
     from mjxevo.sim.engine import Engine
 
     impl = "warp" if config.engine == "mjx-warp" else "jax"
-    return Engine(physics=config.physics, semantics=config.semantics, verbose=verbose, impl=impl)
+    return Engine(physics=config.physics, semantics=config.semantics, verbose=verbose, impl=impl, **options)
 
 
 class Sweep:

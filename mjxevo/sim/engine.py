@@ -17,8 +17,10 @@ fields are Warp's per-world model fields, and Warp's kernels are cached next to 
 
 `cpu_below` (default 4 on a GPU, 0 on a CPU): a template group of fewer bodies runs on C MuJoCo worker
 processes (`cpu_pool`, `cpu_workers` of them) while the programs run, since on a GPU a small group's
-program takes about as long as a large one's. Call `close()` (or use the engine as a context manager)
-to stop the workers.
+program takes about as long as a large one's. `cpu_group_episodes` (default 512 on a GPU, 0 on a CPU):
+of the other groups, all but the one with the most episodes go there too, smallest first, while their
+episodes total at most this many (`Engine.offloaded`). Call `close()` (or use the engine as a context
+manager) to stop the workers.
 """
 
 from __future__ import annotations
@@ -54,6 +56,11 @@ from mjxevo.sim.timing import episode_schedule
 # Episode-count buckets, x1.5-x2 apart: a group pads to the next one (a run's 25 x 30 = 750 to 768, not
 # 2048), since padded episodes cost run time once a batch fills the device.
 DEFAULT_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, 3072, 4096, 6144, 8192)
+# MuJoCo Warp: every 512 above 2,048. Its programs share the template's kernels and compile in 4-5 s
+# (H100), and a chunk of thousands of episodes runs in proportion to its padded size (H100, a sweep's
+# rotation rounds: 8,192 slots 2.18 ms a step, 6,144 slots 1.74 ms), so 4,380 episodes in 6,144
+# slots paid 40 % padding (sweep8_rotation_gen01_warp_h100.json); in 4,608 they pay 5 %.
+WARP_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, *range(2560, 8193, 512))
 DEFAULT_GPU_MERGE_BELOW = 1024
 # (max_hinges, slack) of the default template library per backend. A GPU compiles each program in
 # 15-60 s and runs small groups latency-bound (H100: >= 0.9 ms a step), so it wants few, large
@@ -79,6 +86,15 @@ WARP_CONTACTS = 128
 # 5.0 s; benchmarks/results/round_split_rotation_warp_h100.json). Groups of fewer than this many bodies
 # run on C MuJoCo in worker processes instead, while the GPU runs the rest (`Engine.cpu_below`).
 DEFAULT_GPU_CPU_BELOW = 4
+# A group of several bodies is a chain of its own as well: in a 16-run sweep's navigation round, 8
+# depth-10 bodies (240 episodes) took 45 s of 165 s after the 248 others' 119 s
+# (sweep16_gen0_navigation_first_warp_h100.json), and in a rotation sweep's generation 1, 12 bodies
+# (360 episodes) 7 s of 20 s (sweep8_rotation_gen01_warp_h100.json; H100). On C MuJoCo, 15 workers
+# (16 cores) run 512 episodes in about 35 episode times (a 9-hinge body: about 1 s for 60 s of
+# navigation, 0.15-0.2 s for 30 s of rotation), about what the GPU's chain of the largest group takes
+# at its fastest, and they run beside it. A count of episodes, not of workers, so that a run takes the
+# same path (and gets the same results) on a machine with other core counts.
+DEFAULT_GPU_CPU_GROUP_EPISODES = 512
 # Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
 # many). Each call costs a host callback; MJXEVO_WARP_STEPS_PER_CALL overrides it for benchmarks.
 WARP_STEPS_PER_CALL = 1
@@ -270,7 +286,7 @@ class Engine:
         physics: Physics = REFERENCE_PHYSICS,
         semantics: Semantics | None = None,
         library: TemplateLibrary | None = None,
-        buckets: Sequence[int] = DEFAULT_BUCKETS,
+        buckets: Sequence[int] | None = None,
         cache_dir: str | Path | None | bool = None,
         verbose: bool = False,
         compile_threads: int | None = None,
@@ -279,6 +295,7 @@ class Engine:
         warp_steps_per_call: int | None = None,
         cpu_below: int | None = None,
         cpu_workers: int | None = None,
+        cpu_group_episodes: int | None = None,
     ):
         if impl not in IMPLS:
             raise ValueError(f"engine impl must be one of {IMPLS}, got {impl!r}")
@@ -294,7 +311,7 @@ class Engine:
         self.physics = physics
         self.semantics = semantics if semantics is not None else make_semantics("reference")
         self.library = library if library is not None else default_library()
-        self.buckets = tuple(sorted(buckets))
+        self.buckets = tuple(sorted(buckets if buckets is not None else WARP_BUCKETS if impl == "warp" else DEFAULT_BUCKETS))
         if cache is not None:
             enable_compilation_cache(cache)
         self._export_dir = cache
@@ -303,7 +320,12 @@ class Engine:
         # Merging small groups into shared templates pays on GPUs (latency-bound at small batches),
         # not on CPUs (throughput-bound: padding costs in proportion).
         self.merge_below = merge_below if merge_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_MERGE_BELOW)
-        self.cpu_below = cpu_below if cpu_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_CPU_BELOW)
+        on_cpu_backend = jax.default_backend() == "cpu"
+        self.cpu_below = cpu_below if cpu_below is not None else (0 if on_cpu_backend else DEFAULT_GPU_CPU_BELOW)
+        self.cpu_group_episodes = (cpu_group_episodes if cpu_group_episodes is not None
+                                   else 0 if on_cpu_backend else DEFAULT_GPU_CPU_GROUP_EPISODES)
+        if self.cpu_below < 0 or self.cpu_group_episodes < 0:
+            raise ValueError(f"cpu_below and cpu_group_episodes must be >= 0, got {self.cpu_below} and {self.cpu_group_episodes}")
         self.cpu_workers = cpu_workers or cpu_pool.default_workers(spare=1)  # one core stays with this process's host loop
         self._cpu_pool = None
         self.stats = EngineStats()
@@ -514,7 +536,7 @@ class Engine:
         fitness = [np.empty(len(p)) for p in params]
         samples = [np.empty((len(p), schedule.num_samples, 7)) for p in params]
         # Bodies whose group runs on C MuJoCo; pinned templates keep every body on the engine.
-        small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below] if templates is None else []
+        small = self.offloaded(groups) if templates is None else []
         on_cpu = sorted({i for ti in small for i, _ in groups.pop(ti)})
         work = []  # (program key, chunk of (body, row) pairs)
         cap = self.buckets[-1]
@@ -588,6 +610,21 @@ class Engine:
                 warnings.warn(f"mjxevo: MuJoCo Warp dropped contacts or constraint rows in {n_dropped} "
                               f"episodes (scored -inf); raise engine.MAX_FLOOR_CONTACTS (WARP_CONTACTS with self-collision)", stacklevel=2)
         return EngineResult(fitness, samples)
+
+    def offloaded(self, groups: dict[int, list[tuple[int, int]]]) -> list[int]:
+        """The template groups (template -> its (body, row) episodes) that run on C MuJoCo: those of
+        fewer than `cpu_below` bodies; then, of the rest, all but the one with the most episodes,
+        smallest first, while their episodes total at most `cpu_group_episodes`. Depends only on
+        the groups, so a run takes the same path on any machine."""
+        small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below]
+        rest = sorted((len(eps), ti) for ti, eps in groups.items() if ti not in small)
+        total = 0
+        for n, ti in rest[:-1]:  # the last, with the most episodes (ties: the highest index), stays
+            if total + n > self.cpu_group_episodes:
+                break
+            total += n
+            small.append(ti)
+        return small
 
     def _submit_cpu(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float) -> list:
         """Start the episodes of `bodies` on C MuJoCo worker processes (their exact models, no template);
