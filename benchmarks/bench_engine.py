@@ -126,6 +126,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "merge_below": eng.merge_below,
         "cpu_below": eng.cpu_below,
         "cpu_group_episodes": eng.cpu_group_episodes,
+        "buckets": list(eng.buckets),
         "cpu_episodes": s2["cpu_episodes"],
         "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
         "templates_used": len(groups),
@@ -242,6 +243,8 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=None, help="episode seconds (default: the task's reference duration)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--buckets", type=int, nargs="*", default=None)
+    p.add_argument("--bucket-sets", nargs="*", choices=["jax", "warp"], default=None,
+                   help="time the engine's bucket sets in turn: engine.DEFAULT_BUCKETS (jax) and WARP_BUCKETS (warp); overrides --buckets")
     p.add_argument("--cpu-episodes", type=int, default=0, help="CPU MuJoCo baseline episodes (0: skip)")
     p.add_argument("--cpu-workers", type=int, default=os.cpu_count())
     p.add_argument("--padding", type=int, default=0, help="padding study on this many bodies (0: skip)")
@@ -294,9 +297,13 @@ def main() -> None:
     print(json.dumps({k: v for k, v in result.items() if k != "physics"}), flush=True)
     if not a.no_engine:
         runs = []
-        for impl, mb, cb, cg in [(i, m, c, g) for i in a.impl for m in a.merge_below for c in a.cpu_below for g in a.cpu_group_episodes]:
-            runs.append(engine_run(bodies, params, a.task, physics, duration, a.buckets, library, repeat=not a.once, merge_below=mb, impl=impl,
-                                   cpu_below=cb, cpu_group_episodes=cg))
+        from mjxevo.sim.engine import DEFAULT_BUCKETS, WARP_BUCKETS
+
+        sets = [(n, {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS}[n]) for n in a.bucket_sets] if a.bucket_sets else [(None, a.buckets)]
+        for impl, (bn, bs), mb, cb, cg in [(i, b, m, c, g) for i in a.impl for b in sets for m in a.merge_below for c in a.cpu_below
+                                           for g in a.cpu_group_episodes]:
+            runs.append({"bucket_set": bn, **engine_run(bodies, params, a.task, physics, duration, bs, library, repeat=not a.once,
+                                                        merge_below=mb, impl=impl, cpu_below=cb, cpu_group_episodes=cg)})
             print("engine:", json.dumps({k: v for k, v in runs[-1].items() if k != "fitness"}), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs

@@ -66,9 +66,7 @@ for s in $STEPS; do
         warp_sweep16_rot) run warp_sweep16_rot benchmarks/bench_evolution.py configs/paper/reference/rotation-*.yaml configs/paper/reference/navigation-*.yaml --seeds 0-1 --generations 1 --engine mjx-warp --deadline-s ${DEADLINE:-420} ;;  # the same sweep, rotation's group first; no round starts after 420 s, but a navigation round 0 started before it runs on (~200 s) [450-600 s]
         warp_scaling) run warp_scaling benchmarks/bench_step.py --task navigation --body 9 --templates 1 --max-hinges 20 --slack 10 --batches ${SCALING_BATCHES:-16384 8192} --duration 0.4 --impl warp ;;  # does a chunk larger than 8,192 episodes step faster per episode? the paper run's 19-hinge template at fast_navigation (chunk_scaling_navigation_warp_h100.json ran this by hand) [~70 s on a warm Warp cache]
         warp_round_hybrid) run warp_round_hybrid benchmarks/bench_engine.py --physics fast --runs 1 --duration 30 --once --impl warp --cpu-below 0 4 ;;  # that round with every group on the GPU, then with groups of < 4 bodies on C MuJoCo beside it
-        warp_round_rules) R="benchmarks/bench_engine.py --physics fast --task rotation --runs 8 --bodies 20 --duration 30 --once --impl warp --cpu-group-episodes 0 512"
-                          run warp_round_rules_old_buckets $R --buckets 32 64 128 256 512 768 1024 1536 2048 3072 4096 6144 8192  # engine.DEFAULT_BUCKETS
-                          run warp_round_rules_warp_buckets $R ;;  # one rotation round of a later sweep generation's size (160 bodies x 30), with and without cpu_group_episodes, in the old and the Warp buckets [~250 s cold]
+        warp_round_rules) run warp_round_rules benchmarks/bench_engine.py --physics fast --task rotation --runs 8 --bodies 20 --duration 30 --once --impl warp --bucket-sets jax warp --cpu-group-episodes 0 512 ;;  # one rotation round of a later sweep generation's size (160 bodies x 30): the old and the Warp buckets, without and with cpu_group_episodes, in one process [~220 s cold]
         *) echo "unknown step $s" >&2; exit 2 ;;
     esac
 done
