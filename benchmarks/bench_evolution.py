@@ -152,9 +152,8 @@ def main() -> None:
             options = {k: v for k, v in (("cpu_below", a.cpu_below), ("cpu_group_episodes", a.cpu_group_episodes)) if v is not None}
             engine = make_engine(c, verbose=True, **(options if c.engine != "cpu" else {}))
             engines[engine_key(c)] = RoundTimer(engine, f"{c.engine}#{len(engines)}", rounds, deadline, after_round)
-            for k in ("cpu_below", "cpu_group_episodes"):
-                if hasattr(engine, k):
-                    result.setdefault("engine_options", {})[k] = getattr(engine, k)
+            result.setdefault("engine_options", {})[engines[engine_key(c)].name] = {
+                k: getattr(engine, k) for k in ("cpu_below", "cpu_group_episodes", "buckets") if hasattr(engine, k)}
     # the learning groups of a generation, as Sweep.step forms them, and their engine calls
     groups, learning = {}, {}
     for c in configs:

@@ -1,5 +1,5 @@
 """C MuJoCo episodes on worker processes, for `CpuEngine` and for the MJX engine's small template groups
-(`Engine.cpu_below`). Imports no JAX, so that a worker does not load it.
+(`Engine.offloaded`). Imports no JAX, so that a worker does not load it.
 """
 
 from __future__ import annotations

@@ -91,7 +91,7 @@ DEFAULT_GPU_CPU_BELOW = 4
 # (sweep16_gen0_navigation_first_warp_h100.json), and in a rotation sweep's generation 1, 12 bodies
 # (360 episodes) 7 s of 20 s (sweep8_rotation_gen01_warp_h100.json; H100). On C MuJoCo, 15 workers
 # (16 cores) run 512 episodes in about 35 episode times (a 9-hinge body: about 1 s for 60 s of
-# navigation, 0.15-0.2 s for 30 s of rotation), about what the GPU's chain of the largest group takes
+# navigation, 0.13-0.19 s for 30 s of rotation; timed on one core), about what the GPU's chain of the largest group takes
 # at its fastest, and they run beside it. A count of episodes, not of workers, so that a run takes the
 # same path (and gets the same results) on a machine with other core counts.
 DEFAULT_GPU_CPU_GROUP_EPISODES = 512
@@ -132,7 +132,7 @@ class EngineStats:
     nonfinite: int = 0  # episodes scored -inf: non-finite state, or (MuJoCo Warp) dropped contacts
     dropped: int = 0  # of those, episodes whose MuJoCo Warp physics dropped contacts or constraint rows
     programs: int = 0
-    cpu_episodes: int = 0  # of `episodes`, those of small template groups run on C MuJoCo (Engine.cpu_below)
+    cpu_episodes: int = 0  # of `episodes`, those run on C MuJoCo (Engine.offloaded: cpu_below, cpu_group_episodes)
     traces_built: int = 0  # rollouts traced, once per (template, task, duration) for any bucket
     traces_loaded: int = 0  # rollout traces loaded from the cache instead
 
@@ -516,7 +516,7 @@ class Engine:
     ) -> EngineResult:
         """Simulate every (body, parameter row) pair; params[i] has shape (n_i, P_i) for body i.
         `templates` pins each body's template (default: `assign`) and keeps every body on the engine
-        (no `cpu_below` groups)."""
+        (no group goes to C MuJoCo, `offloaded`)."""
         check_task(task)
         params = check_params(bodies, params)
         duration = float(duration if duration is not None else self.semantics.duration(task))
@@ -638,8 +638,8 @@ class Engine:
         try:
             return [future.result() for _, future in jobs]
         except BrokenProcessPool as e:
-            raise RuntimeError("mjxevo: a C MuJoCo worker process died (out of memory?); Engine(cpu_below=0) "
-                               "keeps every body on the engine") from e
+            raise RuntimeError("mjxevo: a C MuJoCo worker process died (out of memory?); Engine(cpu_below=0, "
+                               "cpu_group_episodes=0) keeps every body on the engine") from e
 
     def _abandon_cpu(self, jobs: list) -> None:
         """After an error: drop the call's pending C MuJoCo jobs, and a pool that broke."""
@@ -649,7 +649,7 @@ class Engine:
             self.close()
 
     def close(self) -> None:
-        """Stop the C MuJoCo worker processes, if any were started (`cpu_below`)."""
+        """Stop the C MuJoCo worker processes, if any were started (`offloaded`)."""
         if self._cpu_pool is not None:
             self._cpu_pool.shutdown(wait=False, cancel_futures=True)
             self._cpu_pool = None
