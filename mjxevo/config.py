@@ -333,6 +333,25 @@ class LearningConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class OffloadConfig:
+    """Which template groups of an MJX engine call run on C MuJoCo workers instead (`Engine.offloaded`);
+    None keeps the engine's default for the backend (GPU: 4 and 512; CPU: 0 and 0). Ignored by
+    `engine: cpu`. Set both to 0 on a GPU machine with few cores."""
+
+    cpu_below: int | None = None  # groups of fewer bodies
+    cpu_group_episodes: int | None = None  # then the groups but the largest, up to this many episodes
+
+    def __post_init__(self) -> None:
+        for name in ("cpu_below", "cpu_group_episodes"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise ConfigError(f"offload.{name} must be >= 0, got {value}")
+
+    def engine_options(self) -> dict[str, int]:
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+
+
+@dataclasses.dataclass(frozen=True)
 class ExperimentConfig:
     """One paper condition: task x brain reproduction x inheritance, under a semantics profile."""
 
@@ -348,13 +367,17 @@ class ExperimentConfig:
     duration: float | None = None  # episode seconds; None = the profile's for the task
     engine: Literal["mjx", "mjx-warp", "cpu"] = "mjx"  # mjx-warp: MJX on MuJoCo Warp (needs mjxevo[warp])
     shared_seed: int = 42  # seed of the shared initial population (SPEC §4.2, row 18)
+    offload: OffloadConfig = OffloadConfig()
 
     @property
     def episode_duration(self) -> float:
         return self.duration if self.duration is not None else self.semantics.duration(self.task)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if self.offload == OffloadConfig():  # the default is not stored: runs made before the field resume
+            del d["offload"]
+        return d
 
 
 _EXPERIMENT_FIELDS = {
@@ -370,6 +393,7 @@ _EXPERIMENT_FIELDS = {
     "duration": (float, False),
     "engine": (str, False),
     "shared_seed": (int, False),
+    "offload": (dict, False),
 }
 
 
@@ -417,6 +441,7 @@ def experiment_from_mapping(data: Mapping[str, Any], where: str) -> ExperimentCo
             duration=duration,
             engine=_coerce(typing.get_type_hints(ExperimentConfig)["engine"], data.get("engine", "mjx"), "engine"),
             shared_seed=_coerce(int, data.get("shared_seed", 42), "shared_seed"),
+            offload=from_mapping(OffloadConfig, data.get("offload") or {}, "offload"),
         )
     except ConfigError as e:
         raise ConfigError(f"{where}: {e}") from None

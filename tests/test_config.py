@@ -138,6 +138,9 @@ def test_experiment_configs_ship_for_all_conditions():
         ("engine: gpu\n", "engine: expected one of"),
         ("semantics: {cpg_output: relu}\n", "cpg_output: expected one of"),
         ("duration: -1\n", "duration must be > 0"),
+        ("offload: {cpu_below: -1}\n", "offload.cpu_below must be >= 0"),
+        ("offload: {cpu_group_episodes: many}\n", "offload.cpu_group_episodes: expected an integer"),
+        ("offload: {cpu_episodes: 3}\n", "unknown field.*cpu_episodes"),
     ],
 )
 def test_bad_experiment_configs_name_the_field(tmp_path, extra, message):
@@ -148,6 +151,25 @@ def test_bad_experiment_configs_name_the_field(tmp_path, extra, message):
     with pytest.raises(ConfigError, match=message) as info:
         load_experiment(path)
     assert str(path) in str(info.value)
+
+
+def test_offload_reaches_the_engine_and_only_a_set_one_is_stored(tmp_path):
+    """`offload` goes to the MJX engine (and splits engines: `engine_key`); the default is left out of
+    the stored config, so runs stored before the field existed still resume."""
+    from mjxevo.config import OffloadConfig, load_experiment
+    from mjxevo.evolve.run import engine_key, make_engine
+
+    path = tmp_path / "exp.yaml"
+    path.write_text(EXPERIMENT + "engine: mjx\n")
+    default = load_experiment(path)
+    assert default.offload == OffloadConfig() and "offload" not in default.to_dict()
+    path.write_text(EXPERIMENT + "engine: mjx\noffload: {cpu_below: 2, cpu_group_episodes: 0}\n")
+    set_ = load_experiment(path)
+    assert set_.to_dict()["offload"] == {"cpu_below": 2, "cpu_group_episodes": 0}
+    assert engine_key(set_) != engine_key(default)
+    engine = make_engine(set_, cache_dir=False)
+    assert (engine.cpu_below, engine.cpu_group_episodes) == (2, 0)
+    assert make_engine(set_, cache_dir=False, cpu_below=5).cpu_below == 5  # a benchmark's option wins
 
 
 @pytest.mark.parametrize("drop", ["name", "task", "inheritance", "physics"])

@@ -84,11 +84,11 @@ class Run:
 
 def engine_key(config: ExperimentConfig) -> tuple:
     """Runs whose configs share this key share one engine (`Sweep.engines`)."""
-    return (config.engine, config.physics, config.semantics)
+    return (config.engine, config.physics, config.semantics, config.offload)
 
 
 def make_engine(config: ExperimentConfig, verbose: bool = False, **options):
-    """The config's engine; `options` go to `Engine` (e.g. `cpu_below`, `cpu_group_episodes`; benchmarks)."""
+    """The config's engine; the config's `offload`, then `options`, go to `Engine` (benchmarks)."""
     if config.engine == "cpu":
         from mjxevo.sim.cpu_engine import CpuEngine
 
@@ -96,7 +96,8 @@ def make_engine(config: ExperimentConfig, verbose: bool = False, **options):
     from mjxevo.sim.engine import Engine
 
     impl = "warp" if config.engine == "mjx-warp" else "jax"
-    return Engine(physics=config.physics, semantics=config.semantics, verbose=verbose, impl=impl, **options)
+    return Engine(physics=config.physics, semantics=config.semantics, verbose=verbose, impl=impl,
+                  **{**config.offload.engine_options(), **options})
 
 
 class Sweep:
