@@ -101,8 +101,8 @@ def main() -> None:
     p.add_argument("--engine", choices=ENGINES, default=None, help="override the configs' engine")
     p.add_argument("--deadline-s", type=float, default=None,
                    help="start no RevDE round after this many seconds; estimate the unfinished generation")
-    p.add_argument("--cpu-below", type=int, default=None, help="Engine cpu_below (default: the engine's)")
-    p.add_argument("--cpu-group-episodes", type=int, default=None, help="Engine cpu_group_episodes (default: the engine's)")
+    p.add_argument("--cpu-below", type=int, default=None, help="the configs' offload.cpu_below (default: theirs)")
+    p.add_argument("--cpu-group-episodes", type=int, default=None, help="the configs' offload.cpu_group_episodes (default: theirs)")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     if a.generations < 1:
@@ -116,6 +116,9 @@ def main() -> None:
     configs = [load_experiment(c) for c in a.configs]
     if a.engine:
         configs = [dataclasses.replace(c, engine=a.engine) for c in configs]
+    options = {k: v for k, v in (("cpu_below", a.cpu_below), ("cpu_group_episodes", a.cpu_group_episodes)) if v is not None}
+    if options:  # through the configs' offload, as a run's config would set it
+        configs = [dataclasses.replace(c, offload=dataclasses.replace(c.offload, **options)) for c in configs]
     runs = [(c, s) for c in configs for s in parse_seeds(a.seeds)]
     rounds: list[dict] = []
     result = {
@@ -149,8 +152,7 @@ def main() -> None:
     engines: dict = {}
     for c in configs:  # one engine per (engine, physics, semantics), as Sweep makes them
         if engine_key(c) not in engines:
-            options = {k: v for k, v in (("cpu_below", a.cpu_below), ("cpu_group_episodes", a.cpu_group_episodes)) if v is not None}
-            engine = make_engine(c, verbose=True, **(options if c.engine != "cpu" else {}))
+            engine = make_engine(c, verbose=True)
             engines[engine_key(c)] = RoundTimer(engine, f"{c.engine}#{len(engines)}", rounds, deadline, after_round)
             result.setdefault("engine_options", {})[engines[engine_key(c)].name] = {
                 k: getattr(engine, k) for k in ("cpu_below", "cpu_group_episodes", "buckets") if hasattr(engine, k)}

@@ -91,8 +91,8 @@ DEFAULT_GPU_CPU_BELOW = 4
 # (sweep16_gen0_navigation_first_warp_h100.json), and in a rotation sweep's generation 1, 12 bodies
 # (360 episodes) 7 s of 20 s (sweep8_rotation_gen01_warp_h100.json; H100). On C MuJoCo, 15 workers
 # (16 cores) run 512 episodes in about 35 episode times (a 9-hinge body: about 1 s for 60 s of
-# navigation, 0.13-0.19 s for 30 s of rotation; timed on one core), about what the GPU's chain of the largest group takes
-# at its fastest, and they run beside it. A count of episodes, not of workers, so that a run takes the
+# navigation, 0.13-0.19 s for 30 s of rotation; timed on one core), about what the GPU's chain of
+# the largest group takes at its fastest, and they run beside it. A count of episodes, not of workers, so that a run takes the
 # same path (and gets the same results) on a machine with other core counts.
 DEFAULT_GPU_CPU_GROUP_EPISODES = 512
 # Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
@@ -317,10 +317,10 @@ class Engine:
         self._export_dir = cache
         self.verbose = verbose
         self.compile_threads = compile_threads or max(1, (os.cpu_count() or 2) // 2)
+        on_cpu_backend = jax.default_backend() == "cpu"
         # Merging small groups into shared templates pays on GPUs (latency-bound at small batches),
         # not on CPUs (throughput-bound: padding costs in proportion).
-        self.merge_below = merge_below if merge_below is not None else (0 if jax.default_backend() == "cpu" else DEFAULT_GPU_MERGE_BELOW)
-        on_cpu_backend = jax.default_backend() == "cpu"
+        self.merge_below = merge_below if merge_below is not None else (0 if on_cpu_backend else DEFAULT_GPU_MERGE_BELOW)
         self.cpu_below = cpu_below if cpu_below is not None else (0 if on_cpu_backend else DEFAULT_GPU_CPU_BELOW)
         self.cpu_group_episodes = (cpu_group_episodes if cpu_group_episodes is not None
                                    else 0 if on_cpu_backend else DEFAULT_GPU_CPU_GROUP_EPISODES)
