@@ -80,13 +80,19 @@ def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
 
 def agreement(run: dict, cpu: dict) -> dict:
     """The engine's fitness against C MuJoCo's on the CPU baseline's (body, candidate) pairs, at the same
-    physics: how faithfully this implementation reproduces the physics reference."""
+    physics: how faithfully this implementation reproduces the physics reference. Bodies the engine
+    itself sent to C MuJoCo (`on_cpu`) would agree trivially, so they are left out and counted."""
     from scipy.stats import spearmanr
 
-    e = np.array([run["fitness"][i][j] for i, j in cpu["pairs"]])
-    c = np.array(cpu["fitness"])
+    on_cpu = set(run.get("on_cpu", ()))
+    pairs = [(k, (i, j)) for k, (i, j) in enumerate(cpu["pairs"]) if i not in on_cpu]
+    e = np.array([run["fitness"][i][j] for _, (i, j) in pairs])
+    c = np.array([cpu["fitness"][k] for k, _ in pairs])
     ok = np.isfinite(e) & np.isfinite(c)
-    return {"impl": run["impl"], "pairs": int(ok.sum()), "spearman": float(spearmanr(e[ok], c[ok]).statistic),
+    out = {"impl": run["impl"], "pairs": int(ok.sum()), "pairs_on_cpu_left_out": len(cpu["pairs"]) - len(pairs)}
+    if ok.sum() < 2:  # nothing left to compare: say so, keep the timings
+        return {**out, "spearman": None, "median_abs_diff": None, "median_abs_cpu": None}
+    return {**out, "spearman": float(spearmanr(e[ok], c[ok]).statistic),
             "median_abs_diff": float(np.median(np.abs(e[ok] - c[ok]))), "median_abs_cpu": float(np.median(np.abs(c[ok])))}
 
 
@@ -128,6 +134,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "cpu_group_episodes": eng.cpu_group_episodes,
         "buckets": list(eng.buckets),
         "cpu_episodes": s2["cpu_episodes"],
+        "on_cpu": list(res.on_cpu),  # bodies whose episodes ran on C MuJoCo (Engine.offloaded)
         "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
         "templates_used": len(groups),
         "bodies_per_template": {str(k): v for k, v in sorted(groups.items())},
@@ -336,7 +343,8 @@ def main() -> None:
     if "speedup_vs_cpu" in result:
         print(f"| engine / CPU | {result['speedup_vs_cpu']:.2f}x |")
     for g in result.get("agreement_with_cpu", []):
-        print(f"| {g['impl']} vs C MuJoCo fitness ({g['pairs']} pairs): Spearman, median abs diff | {g['spearman']:.3f}, {g['median_abs_diff']:.3g} |")
+        value = "-" if g["spearman"] is None else f"{g['spearman']:.3f}, {g['median_abs_diff']:.3g}"
+        print(f"| {g['impl']} vs C MuJoCo fitness ({g['pairs']} pairs, {g['pairs_on_cpu_left_out']} on C MuJoCo left out): Spearman, median abs diff | {value} |")
     for r in result.get("padding", []):
         print(f"| padding ({r['impl']}) {r['hinges']}h -> {r['template_hinges']}h, {r['exact_geoms']} -> {r['template_geoms']} geoms | {100 * r['overhead']:.0f}% |")
 

@@ -382,21 +382,21 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
     params = [rng.normal(size=(n, cpg_network(b).num_params)) for b, n in zip(bodies, (3, 3, 2))]
     with hybrid:
         res = hybrid.evaluate(bodies, params, "navigation", duration=1.0)
-        assert hybrid.stats.cpu_episodes == 3 and hybrid.stats.episodes == 8
+        assert hybrid.stats.cpu_episodes == 3 and hybrid.stats.episodes == 8 and res.on_cpu == (1,)
         pinned = hybrid.evaluate([chain], [params[1]], "navigation", duration=1.0, templates=[hybrid.placement(chain).template])
-        assert hybrid.stats.cpu_episodes == 3  # a pinned template keeps the body on the engine
+        assert hybrid.stats.cpu_episodes == 3 and pinned.on_cpu == ()  # a pinned template keeps the body on the engine
     assert hybrid._cpu_pool is None
     # By episodes: the chain's group (3 episodes) is not the largest (5) and fits in 3.
     with Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0, cpu_workers=2,
                 cpu_group_episodes=3) as by_episodes:
         again = by_episodes.evaluate(bodies, params, "navigation", duration=1.0)
-        assert by_episodes.stats.cpu_episodes == 3
+        assert by_episodes.stats.cpu_episodes == 3 and again.on_cpu == (1,)
     for i in range(3):
         np.testing.assert_array_equal(again.fitness[i], res.fitness[i])
     gpu_only = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0,
                       cpu_group_episodes=0)
     ref = gpu_only.evaluate(bodies, params, "navigation", duration=1.0)
-    assert gpu_only.stats.cpu_episodes == 0
+    assert gpu_only.stats.cpu_episodes == 0 and ref.on_cpu == ()
     for i in (0, 2):
         np.testing.assert_array_equal(res.fitness[i], ref.fitness[i])
         np.testing.assert_array_equal(res.samples[i], ref.samples[i])
@@ -409,7 +409,8 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
 
 def test_offloaded_groups(library):
     """`Engine.offloaded`: groups of fewer than `cpu_below` bodies; then all but the group with the most
-    episodes, smallest first, while their episodes total at most `cpu_group_episodes`."""
+    episodes, smallest first, while all offloaded episodes (the small groups' too) total at most
+    `cpu_group_episodes`."""
     def groups(*sizes):  # template -> (bodies, episodes each)
         return {ti: [(ti * 100 + i, j) for i in range(b) for j in range(e)] for ti, (b, e) in enumerate(sizes)}
 
@@ -418,8 +419,9 @@ def test_offloaded_groups(library):
 
     g = groups((3, 10), (5, 10), (8, 10), (1, 10))  # 30, 50, 80 and 10 episodes
     assert off(g, 2, 0) == [3]
-    assert off(g, 2, 60) == [3, 0]
-    assert off(g, 2, 80) == [3, 0, 1]
+    assert off(g, 2, 39) == [3]  # the small group's 10 episodes count: 10 + 30 > 39
+    assert off(g, 2, 40) == [3, 0]
+    assert off(g, 2, 89) == [3, 0] and off(g, 2, 90) == [3, 0, 1]
     assert off(g, 2, 10**6) == [3, 0, 1]  # the largest group stays
     assert off(g, 0, 9) == [] and off(g, 0, 39) == [3] and off(g, 0, 40) == [3, 0]
     assert off(g, 9, 0) == [0, 1, 2, 3]  # every group small: all on C MuJoCo, as before

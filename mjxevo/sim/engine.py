@@ -18,8 +18,8 @@ fields are Warp's per-world model fields, and Warp's kernels are cached next to 
 `cpu_below` (default 4 on a GPU, 0 on a CPU): a template group of fewer bodies runs on C MuJoCo worker
 processes (`cpu_pool`, `cpu_workers` of them) while the programs run, since on a GPU a small group's
 program takes about as long as a large one's. `cpu_group_episodes` (default 512 on a GPU, 0 on a CPU):
-of the other groups, all but the one with the most episodes go there too, smallest first, while their
-episodes total at most this many (`Engine.offloaded`). Call `close()` (or use the engine as a context
+of the other groups, all but the one with the most episodes go there too, smallest first, while all
+the episodes sent there (those of the small groups included) total at most this many (`Engine.offloaded`). Call `close()` (or use the engine as a context
 manager) to stop the workers.
 """
 
@@ -150,10 +150,12 @@ class EngineStats:
 @dataclasses.dataclass(frozen=True)
 class EngineResult:
     """Per body: fitness (n_i,) with -inf for non-finite episodes, and 5 Hz samples (n_i, S, 7) =
-    free-joint qpos (x, y, z, qw, qx, qy, qz)."""
+    free-joint qpos (x, y, z, qw, qx, qy, qz). `on_cpu`: the bodies (indices, ascending) whose
+    episodes ran on C MuJoCo (`Engine.offloaded`), e.g. to leave them out of an engine-vs-C comparison."""
 
     fitness: list[np.ndarray]
     samples: list[np.ndarray]
+    on_cpu: tuple[int, ...] = ()
 
 
 def check_params(bodies: Sequence[Body], params: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -609,16 +611,17 @@ class Engine:
                 self._warned_dropped = True
                 warnings.warn(f"mjxevo: MuJoCo Warp dropped contacts or constraint rows in {n_dropped} "
                               f"episodes (scored -inf); raise engine.MAX_FLOOR_CONTACTS (WARP_CONTACTS with self-collision)", stacklevel=2)
-        return EngineResult(fitness, samples)
+        return EngineResult(fitness, samples, tuple(on_cpu))
 
     def offloaded(self, groups: dict[int, list[tuple[int, int]]]) -> list[int]:
         """The template groups (template -> its (body, row) episodes) that run on C MuJoCo: those of
         fewer than `cpu_below` bodies; then, of the rest, all but the one with the most episodes,
-        smallest first, while their episodes total at most `cpu_group_episodes`. Depends only on
+        smallest first, while all the episodes offloaded (the small groups' included) total at most
+        `cpu_group_episodes`: the workers' load stays about one GPU chain's time. Depends only on
         the groups, so a run takes the same path on any machine."""
         small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below]
         rest = sorted((len(eps), ti) for ti, eps in groups.items() if ti not in small)
-        total = 0
+        total = sum(len(groups[ti]) for ti in small)
         for n, ti in rest[:-1]:  # the last, with the most episodes (ties: the highest index), stays
             if total + n > self.cpu_group_episodes:
                 break
