@@ -22,3 +22,14 @@ def golden_body() -> Body:
 @pytest.fixture
 def golden() -> Body:
     return golden_body()
+
+
+@pytest.fixture(autouse=True)
+def _engine_programs_on_a_gpu_backend_too(monkeypatch):
+    """On a GPU backend the engine's defaults send small template groups, and so nearly every test's
+    one-body call, to C MuJoCo, and the tests of its programs would compare C MuJoCo with itself.
+    Tests of that offload set `cpu_below` / `cpu_group_episodes` themselves. (On CPU both are 0.)"""
+    from mjxevo.sim import engine
+
+    monkeypatch.setattr(engine, "DEFAULT_GPU_CPU_BELOW", 0)
+    monkeypatch.setattr(engine, "DEFAULT_GPU_CPU_GROUP_EPISODES", 0)

@@ -264,6 +264,7 @@ def assert_matches_cpu_runner(engine, body):
     p = np.random.default_rng(1).normal(size=(2, cpg_network(body).num_params))
     for task in ("rotation", "navigation"):
         res = engine.evaluate([body], [p], task, duration=1.0)
+        assert res.on_cpu == ()  # the engine's program ran, not C MuJoCo
         for j in range(2):
             ep = run_episode(body, p[j], task, SEM, engine.physics, duration=1.0)
             assert res.samples[0][j].shape[0] == len(ep.times)
