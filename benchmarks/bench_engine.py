@@ -101,7 +101,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
     from mjxevo.sim.engine import Engine
 
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or None, library=library,
-                 cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), verbose=verbose, merge_below=merge_below, impl=impl, cpu_below=cpu_below,
+                 verbose=verbose, merge_below=merge_below, impl=impl, cpu_below=cpu_below,
                  cpu_group_episodes=cpu_group_episodes)
     t0 = time.perf_counter()
     try:
@@ -171,7 +171,7 @@ def padding_study(bodies, task, physics, duration, n_bodies, batch, lib, impl="j
         p = np.random.default_rng(0).normal(size=(batch, cpg_network(body).num_params))
         row = {"impl": impl, "hinges": body.num_hinges, "exact_geoms": int(sum(slots))}
         for name, library in (("padded", lib), ("exact", exact_lib)):
-            eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl,
+            eng = Engine(physics=physics, semantics=sem, library=library, buckets=(batch,), impl=impl,
                          cpu_below=0, cpu_group_episodes=0)  # one body: the engine's own time, not C MuJoCo's
             eng.evaluate([body], [p], task, duration=duration)
             eng.stats = type(eng.stats)()
@@ -195,7 +195,7 @@ def per_template_study(bodies, params, task, physics, duration, library, impl, c
     from mjxevo.sim.cpu_engine import CpuEngine
     from mjxevo.sim.engine import Engine
 
-    eng = Engine(physics=physics, semantics=semantics("reference"), library=library, cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl)
+    eng = Engine(physics=physics, semantics=semantics("reference"), library=library, impl=impl)
     groups: dict[int, list[int]] = {}
     for i, ti in enumerate(eng.assign(bodies, [len(p) for p in params])):
         groups.setdefault(ti, []).append(i)

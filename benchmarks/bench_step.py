@@ -62,7 +62,7 @@ def main() -> None:
     for impl, mcp in [(i, m) for i in a.impl for m in a.mcp]:
         physics = base if mcp < 0 else dataclasses.replace(base, max_contact_points=mcp or None)
         eng = Engine(physics=physics, semantics=semantics("reference"), buckets=tuple(a.batches), library=library,
-                     cache_dir=os.environ.get("MJXEVO_CACHE_DIR"), impl=impl)
+                     impl=impl)
         for ti, which in chosen:
             tpl = eng.library.templates[ti]
             for b in a.batches:

@@ -5,7 +5,9 @@
 Every file must hold the same workload (`workload_sha256`). For each pair of files it reports how many
 episodes got bit-identical fitness, the largest and median absolute difference and the Spearman rank
 correlation: the same program run in two processes on one card shows whether the engine is
-deterministic there (SPEC §0 row 18, issue 4 item 7).
+deterministic there (SPEC §0 row 18, issue 4 item 7). Bodies that either run sent to C MuJoCo
+(`on_cpu`, `Engine.offloaded`) are left out and counted: C MuJoCo is deterministic, so they would
+count as identical whatever the engine does.
 """
 
 from __future__ import annotations
@@ -23,25 +25,32 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_engine import _write  # noqa: E402
 
 
-def fitness_of(path: Path, impl: str) -> tuple[str, np.ndarray]:
+def fitness_of(path: Path, impl: str) -> tuple[str, list[list[float]], set[int]]:
+    """The file's workload digest, its first `impl` engine run's per-body fitness and offloaded bodies."""
     data = json.loads(path.read_text())
     runs = [r for r in data.get("engine_runs", []) if r.get("impl") == impl and "fitness" in r]
     if not runs:
         sys.exit(f"{path}: no engine run of impl {impl!r} with per-episode fitness")
-    return data["workload_sha256"], np.asarray(runs[0]["fitness"], np.float64).ravel()
+    return data["workload_sha256"], runs[0]["fitness"], set(runs[0].get("on_cpu", ()))
 
 
 def compare(paths: list[Path], impl: str) -> dict:
     loaded = {str(p): fitness_of(p, impl) for p in paths}
-    workloads = {w for w, _ in loaded.values()}
+    workloads = {w for w, _, _ in loaded.values()}
     if len(workloads) != 1:
         sys.exit(f"the files hold different workloads: {sorted(workloads)}")
     pairs = []
-    for (a, (_, fa)), (b, (_, fb)) in itertools.combinations(loaded.items(), 2):
-        diff = np.abs(fa - fb)
+    for (a, (_, fa, ca)), (b, (_, fb, cb)) in itertools.combinations(loaded.items(), 2):
+        keep = [i for i in range(len(fa)) if i not in ca | cb]
+        x = np.asarray([v for i in keep for v in fa[i]], np.float64)
+        y = np.asarray([v for i in keep for v in fb[i]], np.float64)
+        left_out = sum(len(fa[i]) for i in ca | cb)
+        if x.size < 2:
+            sys.exit(f"{a} vs {b}: {x.size} episodes left once the {left_out} on C MuJoCo are left out")
+        diff = np.abs(x - y)
         pairs.append(
-            dict(a=a, b=b, episodes=int(fa.size), identical=int(np.sum(fa == fb)), max_abs_diff=float(diff.max()),
-                 median_abs_diff=float(np.median(diff)), spearman=float(spearmanr(fa, fb).statistic))
+            dict(a=a, b=b, episodes=int(x.size), on_cpu_left_out=left_out, identical=int(np.sum(x == y)),
+                 max_abs_diff=float(diff.max()), median_abs_diff=float(np.median(diff)), spearman=float(spearmanr(x, y).statistic))
         )
     return dict(command=" ".join(sys.argv), impl=impl, workload_sha256=workloads.pop(), pairs=pairs)
 
@@ -55,9 +64,9 @@ def main() -> None:
     if len(a.results) < 2:
         ap.error("give at least two result files")
     report = compare(a.results, a.impl)
-    print("| a | b | identical | max abs diff | median abs diff | Spearman |\n|---|---|---|---|---|---|")
+    print("| a | b | identical | on C MuJoCo, left out | max abs diff | median abs diff | Spearman |\n|---|---|---|---|---|---|---|")
     for p in report["pairs"]:
-        print(f"| {Path(p['a']).name} | {Path(p['b']).name} | {p['identical']} / {p['episodes']} | "
+        print(f"| {Path(p['a']).name} | {Path(p['b']).name} | {p['identical']} / {p['episodes']} | {p['on_cpu_left_out']} | "
               f"{p['max_abs_diff']:.3g} | {p['median_abs_diff']:.3g} | {p['spearman']:.3f} |")
     if a.out:
         _write(a.out, report)

@@ -24,12 +24,15 @@ def golden() -> Body:
     return golden_body()
 
 
-@pytest.fixture(autouse=True)
-def _engine_programs_on_a_gpu_backend_too(monkeypatch):
+@pytest.fixture(autouse=True, scope="session")
+def _engine_programs_on_a_gpu_backend_too():
     """On a GPU backend the engine's defaults send small template groups, and so nearly every test's
     one-body call, to C MuJoCo, and the tests of its programs would compare C MuJoCo with itself.
-    Tests of that offload set `cpu_below` / `cpu_group_episodes` themselves. (On CPU both are 0.)"""
+    Tests of that offload set `cpu_below` / `cpu_group_episodes` themselves. (On CPU both are 0.)
+    Session-scoped, so that the module-scoped engine fixtures, set up first, see it too."""
     from mjxevo.sim import engine
 
-    monkeypatch.setattr(engine, "DEFAULT_GPU_CPU_BELOW", 0)
-    monkeypatch.setattr(engine, "DEFAULT_GPU_CPU_GROUP_EPISODES", 0)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(engine, "DEFAULT_GPU_CPU_BELOW", 0)
+        mp.setattr(engine, "DEFAULT_GPU_CPU_GROUP_EPISODES", 0)
+        yield

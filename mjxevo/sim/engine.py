@@ -18,8 +18,9 @@ fields are Warp's per-world model fields, and Warp's kernels are cached next to 
 `cpu_below` (default 4 on a GPU, 0 on a CPU): a template group of fewer bodies runs on C MuJoCo worker
 processes (`cpu_pool`, `cpu_workers` of them) while the programs run, since on a GPU a small group's
 program takes about as long as a large one's. `cpu_group_episodes` (default 512 on a GPU, 0 on a CPU):
-of the other groups, all but the one with the most episodes go there too, smallest first, while all
-the episodes sent there (those of the small groups included) total at most this many (`Engine.offloaded`). Call `close()` (or use the engine as a context
+the small groups always go; of the others, all but the one with the most episodes join them,
+smallest first, while all the episodes sent there, the small groups' included, total at most this
+many (`Engine.offloaded`). Call `close()` (or use the engine as a context
 manager) to stop the workers.
 """
 
@@ -150,8 +151,9 @@ class EngineStats:
 @dataclasses.dataclass(frozen=True)
 class EngineResult:
     """Per body: fitness (n_i,) with -inf for non-finite episodes, and 5 Hz samples (n_i, S, 7) =
-    free-joint qpos (x, y, z, qw, qx, qy, qz). `on_cpu`: the bodies (indices, ascending) whose
-    episodes ran on C MuJoCo (`Engine.offloaded`), e.g. to leave them out of an engine-vs-C comparison."""
+    free-joint qpos (x, y, z, qw, qx, qy, qz). `on_cpu`: the bodies (indices, ascending) that
+    `Engine` sent to C MuJoCo beside its programs (`Engine.offloaded`), e.g. to leave them out of an
+    engine-vs-C comparison; always () from CpuEngine, which has no programs."""
 
     fitness: list[np.ndarray]
     samples: list[np.ndarray]
@@ -615,10 +617,11 @@ class Engine:
 
     def offloaded(self, groups: dict[int, list[tuple[int, int]]]) -> list[int]:
         """The template groups (template -> its (body, row) episodes) that run on C MuJoCo: those of
-        fewer than `cpu_below` bodies; then, of the rest, all but the one with the most episodes,
-        smallest first, while all the episodes offloaded (the small groups' included) total at most
-        `cpu_group_episodes`: the workers' load stays about one GPU chain's time. Depends only on
-        the groups, so a run takes the same path on any machine."""
+        fewer than `cpu_below` bodies, always; then, of the rest, all but the one with the most
+        episodes, smallest first, while all the episodes offloaded, the small groups' included,
+        total at most `cpu_group_episodes` (so that the workers' share stays about one GPU chain's
+        time unless the small groups alone exceed it). Depends only on the groups, so a run takes
+        the same path on any machine."""
         small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below]
         rest = sorted((len(eps), ti) for ti, eps in groups.items() if ti not in small)
         total = sum(len(groups[ti]) for ti in small)
