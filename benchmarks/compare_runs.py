@@ -41,10 +41,11 @@ def compare(paths: list[Path], impl: str) -> dict:
         sys.exit(f"the files hold different workloads: {sorted(workloads)}")
     pairs = []
     for (a, (_, fa, ca)), (b, (_, fb, cb)) in itertools.combinations(loaded.items(), 2):
-        keep = [i for i in range(len(fa)) if i not in ca | cb]
+        off = ca | cb
+        keep = [i for i in range(len(fa)) if i not in off]
         x = np.asarray([v for i in keep for v in fa[i]], np.float64)
         y = np.asarray([v for i in keep for v in fb[i]], np.float64)
-        left_out = sum(len(fa[i]) for i in ca | cb)
+        left_out = sum(len(fa[i]) for i in off)
         if x.size < 2:
             sys.exit(f"{a} vs {b}: {x.size} episodes left once the {left_out} on C MuJoCo are left out")
         diff = np.abs(x - y)

@@ -20,8 +20,8 @@ processes (`cpu_pool`, `cpu_workers` of them) while the programs run, since on a
 program takes about as long as a large one's. `cpu_group_episodes` (default 512 on a GPU, 0 on a CPU):
 the small groups always go; of the others, all but the one with the most episodes join them,
 smallest first, while all the episodes sent there, the small groups' included, total at most this
-many (`Engine.offloaded`). Call `close()` (or use the engine as a context
-manager) to stop the workers.
+many (`Engine.offloaded`). Call `close()` (or use the engine as a context manager) to stop the
+workers.
 """
 
 from __future__ import annotations
@@ -93,8 +93,8 @@ DEFAULT_GPU_CPU_BELOW = 4
 # (360 episodes) 7 s of 20 s (sweep8_rotation_gen01_warp_h100.json; H100). On C MuJoCo, 15 workers
 # (16 cores) run 512 episodes in about 35 episode times (a 9-hinge body: about 1 s for 60 s of
 # navigation, 0.13-0.19 s for 30 s of rotation; timed on one core), about what the GPU's chain of
-# the largest group takes at its fastest, and they run beside it. A count of episodes, not of workers, so that a run takes the
-# same path (and gets the same results) on a machine with other core counts.
+# the largest group takes at its fastest, and they run beside it. A count of episodes, not of
+# workers, so that a run takes the same path (and gets the same results) on any core count.
 DEFAULT_GPU_CPU_GROUP_EPISODES = 512
 # Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
 # many). Each call costs a host callback; MJXEVO_WARP_STEPS_PER_CALL overrides it for benchmarks.
