@@ -154,6 +154,24 @@ def test_reference_crossover_is_copy_of_parent1_and_clean_mixes():
     assert mixed > 0
 
 
+def test_clean_crossover_takes_structure_from_the_fitter_parent():
+    """NEAT: the disjoint and excess genes come from the fitter parent, so the child has exactly its
+    link innovations (the matching ones are in both). Without the fitness, MultiNEAT would pick by
+    link count or parent order."""
+    rng = np.random.default_rng(3)
+    db = G.innovation_database()
+    innovations = lambda g: {link.InnovationID for link in g.LinkGenes}  # noqa: E731
+    a, b = G.random_initial_genome(rng, db), G.random_initial_genome(rng, db)
+    while innovations(a) == innovations(b):  # structural mutations until the link sets differ
+        a, b = G.mutate(a, db, G.draw_multineat_seed(rng)), G.mutate(b, db, G.draw_multineat_seed(rng))
+    a, b = G.with_id(a, 1), G.with_id(b, 2)
+    for seed in range(5):
+        assert innovations(G.crossover(a, b, seed, 1.0, 0.0)) == innovations(a)
+        assert innovations(G.crossover(a, b, seed, 0.0, 1.0)) == innovations(b)
+        assert innovations(G.crossover(a, b, seed, -np.inf, 0.3)) == innovations(b)
+    assert a.GetFitness() == 0.0 and b.GetFitness() == 0.0  # the parents are not modified
+
+
 def _chain(parts):
     return build_body([(T.CORE, -1, -1, 0), *parts])
 

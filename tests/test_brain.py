@@ -115,6 +115,52 @@ def test_write_back_round_trip_and_last_write_wins():
     assert B.write_back(shared, g, p)[5] == 20.0  # the later parameter wins
 
 
+# Two couplings of this body share a gene: (0, 2) and (0, 1) both map to 3417 (SPEC §3.4 quirk).
+# Found among 600 random bodies, 5 of which resolve such a collision differently in set order
+# than in lexicographic order. Parts: (type, parent, slot, rotation).
+SHARED_COUPLING_BODY = [
+    (T.CORE, -1, -1, 0), (T.BRICK, 0, 0, 1), (T.HINGE, 0, 3, 1), (T.BRICK, 0, 2, 1), (T.BRICK, 0, 1, 1),
+    (T.HINGE, 1, 0, 1), (T.HINGE, 1, 2, 1), (T.HINGE, 1, 1, 1), (T.HINGE, 2, 0, 1), (T.HINGE, 3, 0, 1),
+]
+
+
+def test_connections_in_the_originals_set_order():
+    """SPEC §3.3/§6: the parameter vector lists couplings in Python set iteration order, which decides
+    the last write on a shared gene. The original's pair, `CpgPair(Cpg(lo), Cpg(hi))` of frozen
+    dataclasses, hashes as the tuple ((lo,), (hi,)); the order below is CPython's for those hashes
+    after the original's unions (hinge by hinge in DoF order), not the lexicographic one."""
+    body = build_body(SHARED_COUPLING_BODY)
+    net = cpg_network(body)
+    assert net.connections == ((0, 2), (0, 1), (1, 2), (4, 5))
+    layout = B.brain_layout(body)
+    couplings = dict(zip(net.connections, layout.gene_indices[net.num_cpgs:].tolist()))
+    assert couplings[(0, 2)] == couplings[(0, 1)] == 3417
+    params = np.arange(1.0, net.num_params + 1)
+    g = B.write_back(layout, np.zeros(B.GENOTYPE_LENGTH), params)
+    assert g[3417] == params[net.num_cpgs + 1]  # (0, 1), later in set order, wins over (0, 2)
+    from mjxevo.brain.cpg import _Cpg, _CpgPair
+
+    assert hash(_CpgPair(_Cpg(0), _Cpg(2))) == hash(((0,), (2,)))
+
+
+def test_connections_are_the_hinge_pairs_within_tree_distance_two():
+    from mjxevo.body import develop
+    from mjxevo.body import genotype as G
+
+    rng = np.random.default_rng(7)
+    db = G.innovation_database()
+    for k in range(60):
+        genome = G.random_initial_genome(rng, db)
+        for _ in range(k % 4 * 3):
+            genome = G.mutate(genome, db, G.draw_multineat_seed(rng))
+        body = develop(genome, "argmin")
+        dofs = body.dof_modules
+        expected = {(i, j) for i in range(len(dofs)) for j in range(i + 1, len(dofs))
+                    if body.tree_distance(dofs[i], dofs[j]) <= 2}
+        net = cpg_network(body)
+        assert len(net.connections) == len(expected) and set(net.connections) == expected
+
+
 def test_write_back_rejects_wrong_shapes(golden):
     layout = B.brain_layout(golden)
     with pytest.raises(ValueError, match="6762"):

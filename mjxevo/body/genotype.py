@@ -104,14 +104,25 @@ def mutate(genome: multineat.Genome, innov_db: multineat.InnovationDatabase, see
     return _mutate(genome, innov_db, seed)
 
 
-def crossover(parent1: multineat.Genome, parent2: multineat.Genome, seed: int) -> multineat.Genome:
+def crossover(
+    parent1: multineat.Genome,
+    parent2: multineat.Genome,
+    seed: int,
+    fitness1: float = 0.0,
+    fitness2: float = 0.0,
+) -> multineat.Genome:
     """`MateWithConstraints(parent2, mate_average=False, interspecies=False)` (SPEC §2.5).
 
     MultiNEAT returns an unchanged copy of the mother when both genomes have the same ID: the
     `reference` profile keeps every ID at 0 (so this is a copy of parent 1); `clean` gives genomes
-    distinct IDs (`with_id`) so that a real NEAT crossover happens.
+    distinct IDs (`with_id`) so that a real NEAT crossover happens. There the fitter parent (MultiNEAT
+    compares the genomes' `GetFitness`) gives the disjoint and excess genes, so the parents' fitness
+    is set on copies first; at equal fitness MultiNEAT prefers the genome with fewer links.
     """
-    return parent1.MateWithConstraints(parent2, False, False, multineat_rng(seed), PARAMS)
+    mother, father = multineat.Genome(parent1), multineat.Genome(parent2)
+    mother.SetFitness(float(fitness1))
+    father.SetFitness(float(fitness2))
+    return mother.MateWithConstraints(father, False, False, multineat_rng(seed), PARAMS)
 
 
 def with_id(genome: multineat.Genome, genome_id: int) -> multineat.Genome:

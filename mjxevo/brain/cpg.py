@@ -33,20 +33,57 @@ class CpgNetwork:
         return self.num_cpgs + len(self.connections)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Cpg:
+    index: int
+
+
+@dataclasses.dataclass(frozen=True)
+class _CpgPair:
+    """Hashes as the original's `CpgPair(Cpg, Cpg)` does (a frozen dataclass of two frozen dataclasses
+    of one int), so a set of them iterates in the original's order."""
+
+    low: _Cpg
+    high: _Cpg
+
+
+def _neighbours(body: Body, start: int, within_range: int = 2) -> list[int]:
+    """Modules within `within_range` tree edges of `start`, breadth-first, each step listing a module's
+    children in slot-index order and then its parent, never stepping back the way it came. Repeats are
+    kept, as the original's `Module.neighbours` keeps them."""
+    out: list[int] = []
+    frontier: list[tuple[int, int]] = [(start, -1)]  # (module, came from)
+    for _ in range(within_range):
+        nxt: list[tuple[int, int]] = []
+        for i, came_from in frontier:
+            m = body.modules[i]
+            for n in [c for c in m.children if c >= 0] + ([m.parent] if m.parent >= 0 else []):
+                if n != came_from:
+                    out.append(n)
+                    nxt.append((n, i))
+        frontier = nxt
+    return out
+
+
 def cpg_network(body: Body) -> CpgNetwork:
     """Hinges are connected iff their tree distance is <= 2 (SPEC §3.3).
 
-    The original's connection order is Python set iteration order; any fixed order is equivalent as
-    long as parameter read and write-back agree (SPEC §3.3). We use lexicographic (low, high).
+    The connections are in Python set iteration order, as the original built that set: for each hinge
+    in DoF order, the set is replaced by its union with the pairs to the hinges among that hinge's
+    neighbours. The order decides which coupling wins when two of them share a gene (SPEC §6: the last
+    write wins, connections in set order); it depends only on the pairs' hashes and that sequence.
     """
     dofs = body.dof_modules
-    pairs = [
-        (i, j)
-        for i in range(len(dofs))
-        for j in range(i + 1, len(dofs))
-        if body.tree_distance(dofs[i], dofs[j]) <= 2
-    ]
-    return CpgNetwork(len(dofs), tuple(pairs))
+    cpg_of = {m: _Cpg(k) for k, m in enumerate(dofs)}
+    connections: set[_CpgPair] = set()
+    for m, cpg in cpg_of.items():
+        pairs = []
+        for n in _neighbours(body, m):
+            if n in cpg_of:
+                a, b = sorted((cpg, cpg_of[n]), key=lambda c: c.index)
+                pairs.append(_CpgPair(a, b))
+        connections = connections.union(pairs)
+    return CpgNetwork(len(dofs), tuple((p.low.index, p.high.index) for p in connections))
 
 
 def weight_matrix(network: CpgNetwork, params: np.ndarray) -> np.ndarray:

@@ -103,7 +103,10 @@ def reproduce(
         p1, p2 = population[i], population[j]
         cid = first_id + k
         if sem.body_crossover:
-            genome = body_genotype.crossover(p1.genome, p2.genome, body_genotype.draw_multineat_seed(rng))
+            genome = body_genotype.crossover(  # NEAT's fitter parent: on final fitness, as the tournaments
+                p1.genome, p2.genome, body_genotype.draw_multineat_seed(rng),
+                rank_fitness(p1.final_fitness), rank_fitness(p2.final_fitness),
+            )
         else:  # the reference: MultiNEAT returns parent 1 when both genomes share id 0
             genome = multineat.Genome(p1.genome)
         genome = body_genotype.mutate(genome, innov_db, body_genotype.draw_multineat_seed(rng))
