@@ -35,6 +35,20 @@ def test_seed_42_initial_population_matches_original():
     assert collections.Counter(sizes) == {10: 46, 1: 4}
 
 
+def test_multineat_parameters_are_specs():
+    """SPEC §2.2: the original's settings and the MultiNEAT defaults that matter, pinned whatever the
+    installed multineat's defaults are."""
+    p = G.PARAMS
+    spec = {"MutateAddNeuronProb": 0.01, "MutateAddLinkProb": 0.08, "MutateRemLinkProb": 0.02,
+            "MutateWeightsProb": 0.90, "MutateNeuronActivationTypeProb": 0.03, "MaxWeight": 8.0,
+            "WeightMutationMaxPower": 0.2, "WeightReplacementMaxPower": 1.0, "RecurrentProb": 0.0,
+            "MutateWeightsSevereProb": 0.25, "WeightMutationRate": 1.0, "WeightReplacementRate": 0.2,
+            "MutateRemSimpleNeuronProb": 0.0, "MutateAddLinkFromBiasProb": 0.0, "LinkTries": 64}
+    for name, value in spec.items():
+        assert getattr(p, name) == pytest.approx(value), name
+    assert (p.AllowLoops, p.SplitRecurrent, p.DontUseBiasNeuron, p.MutateOutputActivationFunction) == (False,) * 4
+
+
 def test_initial_genome_starts_from_zero_weight_perceptron():
     g = G.initial_genome(G.innovation_database(), seed=1)
     assert g.NumInputs() == 5 and g.NumOutputs() == 5
@@ -155,20 +169,22 @@ def test_reference_crossover_is_copy_of_parent1_and_clean_mixes():
 
 
 def test_clean_crossover_takes_structure_from_the_fitter_parent():
-    """NEAT: the disjoint and excess genes come from the fitter parent, so the child has exactly its
-    link innovations (the matching ones are in both). Without the fitness, MultiNEAT would pick by
-    link count or parent order."""
+    """NEAT: the disjoint and excess genes come from the fitter parent only. So a child has every link
+    innovation of the fitter parent that the other lacks, and none of the other's own ones. Without
+    the fitness, MultiNEAT would pick the donor by link count or parent order."""
     rng = np.random.default_rng(3)
     db = G.innovation_database()
     innovations = lambda g: {link.InnovationID for link in g.LinkGenes}  # noqa: E731
     a, b = G.random_initial_genome(rng, db), G.random_initial_genome(rng, db)
-    while innovations(a) == innovations(b):  # structural mutations until the link sets differ
+    while not (innovations(a) - innovations(b) and innovations(b) - innovations(a)):  # each has its own links
         a, b = G.mutate(a, db, G.draw_multineat_seed(rng)), G.mutate(b, db, G.draw_multineat_seed(rng))
     a, b = G.with_id(a, 1), G.with_id(b, 2)
+    only_a, only_b = innovations(a) - innovations(b), innovations(b) - innovations(a)
     for seed in range(5):
-        assert innovations(G.crossover(a, b, seed, 1.0, 0.0)) == innovations(a)
-        assert innovations(G.crossover(a, b, seed, 0.0, 1.0)) == innovations(b)
-        assert innovations(G.crossover(a, b, seed, -np.inf, 0.3)) == innovations(b)
+        for fa, fb, fitter in [(1.0, 0.0, "a"), (0.0, 1.0, "b"), (-np.inf, 0.3, "b")]:
+            child = innovations(G.crossover(a, b, seed, fa, fb))
+            own, other = (only_a, only_b) if fitter == "a" else (only_b, only_a)
+            assert own <= child and not child & other, (seed, fa, fb)
     assert a.GetFitness() == 0.0 and b.GetFitness() == 0.0  # the parents are not modified
 
 
