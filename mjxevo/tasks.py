@@ -28,6 +28,9 @@ NAVIGATION_START: tuple[float, float] = (0.0, 0.0)  # P0 is taken as exactly the
 TARGET_RANGE = 0.1  # m: half-side of the square / radius of the disc
 PATH_WEIGHT = 0.1  # ω, the path-length penalty
 STEERING_EXPONENT = 7  # n of g = ((π − |θ|)/π)^n
+# The steering controller's target counter tests the target's square in both profiles (SPEC §7.1
+# step 1; §0 lists the steering rule among what the profiles share); row 8's rule is the fitness's.
+STEERING_REACHED = "square"
 # The code compares against math.sin(math.pi / 4), which is 1 ulp below sqrt(2)/2; keep it exactly.
 TIP_LIMIT = math.sin(math.pi / 4)
 ROTATION_DROPPED_SAMPLES = 2  # t = 0 and t ≈ 0.2 s are ignored by the rotation fitness

@@ -121,7 +121,7 @@ def _hand_rolled(body: Body, params: np.ndarray, task: str, sem, physics: Physic
                 if sides is None:
                     sides = tasks.classify_sides(d.xanchor[1 : 1 + n, 0])
                 xy = samples[-1][:2]
-                target_index = tasks.advance_target(target_index, xy, sem.target_reached)
+                target_index = tasks.advance_target(target_index, xy, "square")  # SPEC §7.1 step 1, both profiles
                 targets = tasks.steer(targets, target_index, xy, *sides)
             for i in range(n):
                 d.ctrl[2 * i] = targets[i]
@@ -220,3 +220,22 @@ def test_divergence_is_reported(tmp_path, monkeypatch) -> None:
     ep = run_episode(body, np.full(4, 3.0), "rotation", REFERENCE, Physics(integrator="Euler", timestep=0.01), 2.0)
     assert ep.diverged and math.isnan(ep.fitness)
     assert np.isnan(ep.positions[-1]).all()
+
+
+@pytest.mark.parametrize("sem", [REFERENCE, CLEAN], ids=["reference", "clean"])
+def test_steering_counter_tests_the_square_in_both_profiles(sem, monkeypatch) -> None:
+    """SPEC §7.1 step 1 and §0: the controller's own counter uses the target's square whatever the
+    profile's fitness rule (row 8); a point in the square's corner is outside clean's 0.1-m disc."""
+    corner = np.array([1.0 + 0.09, -1.0 - 0.09])
+    assert tasks.advance_target(0, corner, "square") == 1 and tasks.advance_target(0, corner, "distance") == 0
+    rules = []
+    real = tasks.advance_target
+
+    def spy(i, xy, rule="square", xp=np):
+        rules.append(rule)
+        return real(i, xy, rule, xp=xp)
+
+    monkeypatch.setattr(tasks, "advance_target", spy)
+    body = golden_body()
+    run_episode(body, params_for(body, 1), "navigation", sem, CHEAP, duration=1.0)
+    assert rules and set(rules) == {"square"}

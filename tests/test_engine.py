@@ -204,8 +204,8 @@ def test_floor_contacts_stay_within_the_room_warp_gets():
 
 def test_contact_cap_is_exact_while_it_does_not_bind(library, golden):
     """The fast profiles' `max_contact_points` keeps the deepest contacts: with more candidates than the
-    cap but fewer active contacts, results equal the uncapped model's; a cap below the active count
-    changes them (so the cap is really applied)."""
+    cap but fewer active contacts, results equal the uncapped model's up to float32 order; a cap below
+    the active count changes them (so the cap is really applied)."""
     fast = fast_physics("rotation")
     assert fast.max_contact_points == FAST_CONTACT_CAP
     p = np.random.default_rng(7).normal(size=(2, cpg_network(golden).num_params))
@@ -215,9 +215,12 @@ def test_contact_cap_is_exact_while_it_does_not_bind(library, golden):
         if cap is None:
             assert 4 * library.templates[eng.placement(golden).template].num_geoms > FAST_CONTACT_CAP  # the cap drops rows
         out[cap] = eng.evaluate([golden], [p], "rotation", duration=1.0)
-    # Same physics up to float32 summation order over other rows (seen: 4e-4 m, 1e-5 fitness); a
-    # binding cap of 2 moves the robot by centimetres (seen: 0.06 m, 4e-3 fitness).
-    np.testing.assert_allclose(out[FAST_CONTACT_CAP].samples[0], out[None].samples[0], atol=1e-3)
+    # Capped, contacts are in depth order, uncapped in geom order, so the solver sums its rows in
+    # another float32 order. Over an impact that difference grows: 4e-4 m after 1 s in one template,
+    # 2.2e-3 m in the one the golden body takes since the library's sample changed with LinkTries; any
+    # other change of row order (a cap of 36 or 100) moves episode 1 as much, while the fitness stays
+    # within 6e-5. A binding cap of 2 moves the robot by centimetres (seen: 0.06 m, 4e-3 fitness).
+    np.testing.assert_allclose(out[FAST_CONTACT_CAP].samples[0], out[None].samples[0], atol=5e-3)
     np.testing.assert_allclose(out[FAST_CONTACT_CAP].fitness[0], out[None].fitness[0], atol=1e-4)
     assert np.max(np.abs(out[2].samples[0] - out[None].samples[0])) > 1e-2
 

@@ -151,7 +151,7 @@ def _run(
                 if sides is None:  # made once, at the first control call (SPEC §7.1)
                     sides = tasks.classify_sides(data.xanchor[joint_ids, 0])
                 last_xy = qpos[last_k, 0:2]  # the previous tick's sample: control runs first
-                target_index = int(tasks.advance_target(target_index, last_xy, semantics.target_reached))
+                target_index = int(tasks.advance_target(target_index, last_xy, tasks.STEERING_REACHED))
                 targets = tasks.steer(targets, target_index, last_xy, sides[0], sides[1])
             data.ctrl[0::2] = targets
             data.ctrl[1::2] = 0.0

@@ -130,7 +130,7 @@ def make_rollout(
     lo, hi = (int(seg_np[:-1].min()), int(seg_np[:-1].max())) if seg_np.shape[0] > 1 else (0, 0)
     navigation = task == "navigation"
     output = semantics.cpg_output
-    rule = semantics.target_reached
+    rule = tasks.STEERING_REACHED  # the controller's own rule in both profiles; the fitness uses semantics'
     H = num_hinges
     warp = template.impl == mjx.Impl.WARP
 
