@@ -116,8 +116,8 @@ def test_write_back_round_trip_and_last_write_wins():
 
 
 # Two couplings of this body share a gene: (0, 2) and (0, 1) both map to 3417 (SPEC §3.4 quirk).
-# Found among 600 random bodies, 5 of which resolve such a collision differently in set order
-# than in lexicographic order. Parts: (type, parent, slot, rotation).
+# Found among 600 random bodies (MultiNEAT LinkTries 32), 5 of which resolved such a collision
+# differently in set order than in lexicographic order (3 of 600 with LinkTries 64). Parts: (type, parent, slot, rotation).
 SHARED_COUPLING_BODY = [
     (T.CORE, -1, -1, 0), (T.BRICK, 0, 0, 1), (T.HINGE, 0, 3, 1), (T.BRICK, 0, 2, 1), (T.BRICK, 0, 1, 1),
     (T.HINGE, 1, 0, 1), (T.HINGE, 1, 2, 1), (T.HINGE, 1, 1, 1), (T.HINGE, 2, 0, 1), (T.HINGE, 3, 0, 1),

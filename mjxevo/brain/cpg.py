@@ -74,15 +74,11 @@ def cpg_network(body: Body) -> CpgNetwork:
     write wins, connections in set order); it depends only on the pairs' hashes and that sequence.
     """
     dofs = body.dof_modules
-    cpg_of = {m: _Cpg(k) for k, m in enumerate(dofs)}
+    cpg_of = {m: k for k, m in enumerate(dofs)}
     connections: set[_CpgPair] = set()
-    for m, cpg in cpg_of.items():
-        pairs = []
-        for n in _neighbours(body, m):
-            if n in cpg_of:
-                a, b = sorted((cpg, cpg_of[n]), key=lambda c: c.index)
-                pairs.append(_CpgPair(a, b))
-        connections = connections.union(pairs)
+    for m, k in cpg_of.items():
+        pairs = [(k, cpg_of[n]) for n in _neighbours(body, m) if n in cpg_of]
+        connections = connections.union(_CpgPair(_Cpg(min(p)), _Cpg(max(p))) for p in pairs)
     return CpgNetwork(len(dofs), tuple((p.low.index, p.high.index) for p in connections))
 
 

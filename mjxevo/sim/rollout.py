@@ -130,7 +130,6 @@ def make_rollout(
     lo, hi = (int(seg_np[:-1].min()), int(seg_np[:-1].max())) if seg_np.shape[0] > 1 else (0, 0)
     navigation = task == "navigation"
     output = semantics.cpg_output
-    rule = tasks.STEERING_REACHED  # the controller's own rule in both profiles; the fitness uses semantics'
     H = num_hinges
     warp = template.impl == mjx.Impl.WARP
 
@@ -156,7 +155,7 @@ def make_rollout(
                 new_left, new_right = tasks.classify_sides(d.xanchor[dof_joint, 0], xp=jnp)
                 is_left = jnp.where(first, new_left & dof_mask, is_left)
                 is_right = jnp.where(first, new_right & dof_mask, is_right)
-                target = tasks.advance_target(target, last_xy, rule, xp=jnp)
+                target = tasks.advance_target(target, last_xy, tasks.STEERING_REACHED, xp=jnp)  # both profiles
                 targets = tasks.steer(targets, target, last_xy, is_left, is_right, xp=jnp)
             ctrl = jnp.zeros(template.nu, d.ctrl.dtype).at[dof_actuator].set(targets, mode="drop")
             d = d.replace(ctrl=ctrl)
