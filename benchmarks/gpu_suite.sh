@@ -30,6 +30,7 @@ for s in $STEPS; do
         warp_reference) run warp_reference benchmarks/bench_engine.py --physics reference --bodies 25 --duration 1 --once --cpu-episodes 64 --impl warp ;;  # one generation's bodies at the reference profile, 1-s episodes [~150 s?]
         sweep8) run sweep8 benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --cpu-episodes 256 ;;  # [~130 s]
         sweep8_tight) run sweep8_tight benchmarks/bench_engine.py --physics fast --runs 8 --duration 4 --once --max-hinges 12 --slack 0.34 --merge-below 4096 ;;  # [~150 s]
+        warp_profile_nav) MJXEVO_WARP_GRAPH_MODE=NONE run warp_profile_nav benchmarks/profile_step.py --impl warp --task navigation --duration 0.1 --body 9 --templates 1 --max-hinges 20 --slack 10 --batch 8192 ;;  # the same at fast_navigation (1 ms) and the batch a sweep round fills: where the study's compute goes [~150 s cold?]
         profile) run profile benchmarks/profile_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batch 4096 256 ;;  # [~60 s]
         warp_profile) MJXEVO_WARP_GRAPH_MODE=NONE run warp_profile benchmarks/profile_step.py --impl warp --body 9 --templates 1 --max-hinges 20 --slack 10 --batch 1024 8192 ;;  # where a Warp step of the paper run's 19-hinge, 96-geom template goes, kernels traced one by one [~120 s?]
         warp_step) run warp_step benchmarks/bench_step.py --body 9 --templates 1 --max-hinges 12 --slack 0.34 --batches 256 4096 --duration 1 --impl jax warp ;;  # JAX vs MuJoCo Warp, tight template

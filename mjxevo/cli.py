@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import json
 import sys
 from collections.abc import Sequence
@@ -11,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mjxevo.config import ENGINES, PROFILES, TASKS, ConfigError, Physics, load_episode_config, semantics
+from mjxevo.config import ENGINES, MAX_SEED, PROFILES, TASKS, ConfigError, Physics, check_seed, load_episode_config, semantics
+from mjxevo.store.files import atomic_write
 
 
 def _add_genome_args(p: argparse.ArgumentParser) -> None:
@@ -89,12 +91,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     params = extract_params(layout, _load_brain(args, layout))
     xml = mjcf(body, sem, physics)
     if args.mjcf is not None:
-        _atomic_write(args.mjcf, xml)
+        atomic_write(args.mjcf, xml)
     episode = run_episode(body, params, args.task, sem, physics, duration=args.duration, model_xml=xml)
     if args.trajectory is not None:
-        tmp = args.trajectory.with_name(args.trajectory.name + ".tmp.npz")
-        np.savez(tmp, times=episode.times, positions=episode.positions, quaternions=episode.quaternions, fitness=episode.fitness)
-        tmp.replace(args.trajectory)
+        buf = io.BytesIO()
+        np.savez(buf, times=episode.times, positions=episode.positions, quaternions=episode.quaternions, fitness=episode.fitness)
+        atomic_write(args.trajectory, buf.getvalue())
     result = {
         "task": args.task,
         "profile": sem.profile,
@@ -106,12 +108,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     }
     print(json.dumps(result))
     return 0
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -165,6 +161,13 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
                    help="override the configs' engine: mjx (MJX on JAX), mjx-warp (MJX on MuJoCo Warp, needs mjxevo[warp]; fastest on a GPU), cpu (C MuJoCo)")
 
 
+def _seed(text: str) -> int:
+    try:
+        return check_seed(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer in 0..{MAX_SEED}, got {text!r}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mjxevo", description="Evolution + learning of modular robots on MuJoCo / MJX.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -191,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="one evolution + learning run", description="Run one experiment (a config of configs/) with one seed; results go to OUT/results.sqlite, checkpoints to OUT/checkpoints/.")
     p.add_argument("config", type=Path, help="experiment YAML, e.g. configs/smoke.yaml or configs/paper/reference/rotation-sexual-lamarckian.yaml")
-    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help=f"run seed, 0..{MAX_SEED} (default 0)")
     p.add_argument("--out", type=Path, default=None, help="output directory (default runs/<name>-seed<N>)")
     _add_run_args(p)
     p.set_defaults(func=cmd_run)

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import yaml
 
 PROFILES = ("reference", "clean")
@@ -154,6 +156,16 @@ def fast_physics(task: str) -> Physics:
     return PHYSICS_PRESETS[f"fast_{check_task(task)}"]
 
 CONTROL_PERIOD = 0.2  # s: 5 Hz control and sampling (SPEC §1.7)
+RUN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")  # an experiment's `name`
+# A run's seed keys its JAX PRNG (32-bit without jax_enable_x64: larger seeds would alias smaller ones).
+MAX_SEED = 2**32 - 1
+
+
+def check_seed(seed: Any) -> int:
+    """A run seed: an integer in 0..MAX_SEED."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"seed must be an integer in 0..{MAX_SEED}, got {seed!r}")
+    return int(seed)
 
 
 # --- validated loading ----------------------------------------------------------------------------
@@ -428,8 +440,12 @@ def experiment_from_mapping(data: Mapping[str, Any], where: str) -> ExperimentCo
             duration = _coerce(float, duration, "duration")
             if duration <= 0:
                 raise ConfigError(f"duration must be > 0, got {duration}")
+        name = _coerce(str, data["name"], "name")
+        if not RUN_NAME.fullmatch(name):
+            # the name keys the run in the results database and names its checkpoint folder
+            raise ConfigError(f"name must be letters, digits, '_', '.' or '-' (starting with a letter or digit), got {name!r}")
         return ExperimentConfig(
-            name=_coerce(str, data["name"], "name"),
+            name=name,
             task=_coerce(typing.get_type_hints(ExperimentConfig)["task"], data["task"], "task"),
             brain_reproduction=_coerce(typing.get_type_hints(ExperimentConfig)["brain_reproduction"], data["brain_reproduction"], "brain_reproduction"),
             inheritance=_coerce(typing.get_type_hints(ExperimentConfig)["inheritance"], data["inheritance"], "inheritance"),

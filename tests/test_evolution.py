@@ -14,7 +14,7 @@ import pytest
 
 from mjxevo.body import genotype as G
 from mjxevo.brain import brain_layout, extract_params
-from mjxevo.config import experiment_from_mapping
+from mjxevo.config import MAX_SEED, experiment_from_mapping
 from mjxevo.evolve import population as P
 from mjxevo.evolve.run import Sweep, engine_key, parse_seeds
 from mjxevo.sim.engine import EngineResult
@@ -158,6 +158,14 @@ def test_hingeless_robots_get_zero_fitness_and_no_learning(tmp_path):
     assert hingeless  # the seed-42 initial population has core-only bodies (SPEC §2.3)
     for i in hingeless:
         assert i.starting_fitness == 0.0 and i.final_fitness == 0.0 and len(i.learning_curve) == 0
+    # FakeEngine's fitness is negative, so a core-only robot is the best: its trajectory is that of
+    # the resting core (C MuJoCo), 5 Hz samples over the 1-s episode, standing where it was placed
+    iid, samples = sweep.db.trajectory(sweep.runs[0].run_id, 0)
+    assert iid in {i.id for i in hingeless}
+    assert samples.shape == (6, 7)
+    np.testing.assert_allclose(samples[:, :2], 0.0, atol=1e-6)
+    assert np.all(np.abs(samples[:, 2] - samples[0, 2]) < 2e-3) and 0.0 < samples[0, 2] < 0.1
+    np.testing.assert_allclose(np.linalg.norm(samples[:, 3:], axis=1), 1.0, atol=1e-9)
     sweep.close()
 
 
@@ -258,9 +266,104 @@ def test_existing_output_needs_resume(tmp_path):
 def test_parse_seeds():
     assert parse_seeds("0-3") == [0, 1, 2, 3]
     assert parse_seeds("1,5,7-8") == [1, 5, 7, 8]
-    for bad in ("a", "3-1", "1-"):
-        with pytest.raises(ValueError):
+    for bad, says in (("a", "bad seed list"), ("3-1", "empty"), ("1-", "bad seed list"), ("0-3,2", "2 listed more than once"),
+                      (f"{MAX_SEED + 1}", "above"), ("0-1000000000", "more than")):
+        with pytest.raises(ValueError, match=f"--seeds: .*{says}"):
             parse_seeds(bad)
+
+
+def test_resume_refuses_a_database_ahead_of_its_checkpoints(tmp_path):
+    # a resume may drop the one generation a kill leaves between the database and the checkpoint, no more
+    cfg = _config()
+    s = _sweep(tmp_path, [(cfg, 0)], stop_after=2)
+    s.run()
+    s.close()
+    import shutil
+
+    shutil.rmtree(tmp_path / "out" / "checkpoints" / "t_seed0")
+    with pytest.raises(RuntimeError, match="holds generations up to 1 of run t/seed0, but it has no checkpoint"):
+        _sweep(tmp_path, [(cfg, 0)], resume=True)
+    from mjxevo.store.db import ResultsDB
+
+    with ResultsDB(tmp_path / "out" / "results.sqlite") as db:
+        assert db.last_generation(db.runs()[0]["run_id"]) == 1  # nothing deleted
+
+
+def test_resume_refuses_runs_the_output_was_not_started_with(tmp_path, capsys):
+    cfg = _config()
+    s = _sweep(tmp_path, [(cfg, 0)], stop_after=1)
+    s.run()
+    s.close()
+    with pytest.raises(RuntimeError, match="holds run\\(s\\) t/seed0, not t/seed1"):
+        _sweep(tmp_path, [(cfg, 1)], resume=True)
+    # and an output without checkpoints says that it starts afresh
+    _sweep(tmp_path, [(cfg, 0)], name="empty", resume=True).close()
+    assert "no checkpoint; starting at generation 0" in capsys.readouterr().err
+    # a resume on other package versions is allowed, with a warning naming them
+    import sqlite3
+
+    with sqlite3.connect(tmp_path / "out" / "results.sqlite") as c:
+        c.execute("""UPDATE runs SET versions_json = json_set(versions_json, '$.numpy', '0.0')""")
+    _sweep(tmp_path, [(cfg, 0)], resume=True).close()
+    err = capsys.readouterr().err
+    assert f"numpy 0.0 -> {np.__version__}" in err and "resuming 1 run(s) at generation 1" in err
+
+
+def test_run_names_and_seeds_are_checked():
+    from mjxevo.config import ConfigError, check_seed
+
+    for bad in ("x y", "../t", "", "-t"):
+        with pytest.raises(ConfigError, match="name must be"):
+            _config(name=bad)
+    for bad in (-1, MAX_SEED + 1, 1.5, True):
+        with pytest.raises(ValueError, match="seed must be"):
+            check_seed(bad)
+    assert check_seed(np.int64(MAX_SEED)) == MAX_SEED
+
+
+class BatchEngine(FakeEngine):
+    """FakeEngine plus a term in the number of episodes of the call: a robot's fitness depends on its
+    batch mates, so a resumed sweep equals an uninterrupted one only if each generation is learned in
+    the same batches."""
+
+    def evaluate(self, bodies, params, task, duration=None):
+        res = super().evaluate(bodies, params, task, duration)
+        n = sum(len(p) for p in params)
+        return EngineResult([f + 1e-3 * n for f in res.fitness], res.samples)
+
+
+def fault_sweep(out: str, resume: bool) -> Sweep:
+    """Two runs of a sweep on BatchEngine (also run by the subprocess of the fault tests)."""
+    cfg = _config(evolution={"population_size": 6, "offspring_size": 3, "generations": 3})
+    return Sweep([(cfg, 0), (cfg, 1)], out, resume=resume, progress=False, engines={engine_key(cfg): BatchEngine()})
+
+
+@pytest.mark.parametrize("fault, stored, saved", [
+    ("learned:1", (0, 0), (0, 0)),  # mid-generation: generation 1 learned, nothing of it written
+    ("written:1:0", (1, 0), (0, 0)),  # run 0's generation 1 in the database, not in its checkpoint
+    ("checkpointed:1:0", (1, 0), (1, 0)),  # run 0 a generation ahead of run 1
+])
+def test_sweep_killed_at_a_fault_point_resumes_to_identical_results(tmp_path, fault, stored, saved):
+    from mjxevo.evolve.run import FAULT_EXIT
+    from mjxevo.store.db import ResultsDB
+
+    ref = fault_sweep(str(tmp_path / "ref"), False)
+    ref.run()
+    out = tmp_path / "killed"
+    script = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import test_evolution as T; T.fault_sweep(sys.argv[1], False).run()"
+    res = subprocess.run([sys.executable, "-c", script, str(out)], env={**os.environ, "MJXEVO_FAULT": fault}, capture_output=True, text=True)
+    assert res.returncode == FAULT_EXIT, res.stderr[-2000:]
+    with ResultsDB(out / "results.sqlite") as db:
+        assert tuple(db.last_generation(r["run_id"]) for r in db.runs()) == stored
+    steps = tuple(max(int(p.name) for p in (out / "checkpoints" / f"t_seed{k}").iterdir() if p.name.isdigit()) for k in (0, 1))
+    assert steps == saved
+    resumed = fault_sweep(str(out), True)
+    assert [r.generation for r in resumed.runs] == [min(saved)] * 2  # run 0 rolled back beside run 1
+    resumed.run()
+    for a, b in zip(ref.runs, resumed.runs):
+        assert ref.db.dump(a.run_id) == resumed.db.dump(b.run_id)
+    ref.close()
+    resumed.close()
 
 
 def _mjxevo(*args):
@@ -285,11 +388,13 @@ def test_killed_run_resumes_to_identical_results(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert proc.returncode != 0, "the run finished before it could be killed"
+    from mjxevo.store.db import ResultsDB
+
+    with ResultsDB(out / "results.sqlite") as db:  # killed with generation 1 or 2 still to do
+        assert db.last_generation(db.runs()[0]["run_id"]) in (0, 1)
     res = subprocess.run(_mjxevo("run", str(cfg), "--seed", "5", "--out", str(out), "--quiet"), env=env, capture_output=True, text=True)
     assert res.returncode == 2 and "--resume" in res.stderr
     subprocess.run(_mjxevo("run", str(cfg), "--seed", "5", "--out", str(out), "--resume", "--quiet"), check=True, env=env, capture_output=True)
-    from mjxevo.store.db import ResultsDB
-
     with ResultsDB(ref / "results.sqlite") as a, ResultsDB(out / "results.sqlite") as b:
         ra, rb = a.runs()[0]["run_id"], b.runs()[0]["run_id"]
         assert a.dump(ra) == b.dump(rb)

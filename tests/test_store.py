@@ -458,3 +458,23 @@ def test_dump_unknown_run(db):
         db.dump(12)
     with pytest.raises(KeyError):
         db.individual(db.run_id(NAME, 3, CONFIG, VERSIONS), 0)
+
+
+def test_atomic_write_replaces_whole_or_not_at_all(tmp_path, monkeypatch):
+    import os
+
+    from mjxevo.store.files import atomic_write
+
+    path = tmp_path / "genome.txt"
+    atomic_write(path, "old")
+    atomic_write(path, b"new")
+    assert path.read_text() == "new" and (path.stat().st_mode & 0o777) == 0o644
+
+    def broken_replace(src, dst):
+        raise OSError("disk gone")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError, match="disk gone"):
+        atomic_write(path, "half")
+    assert path.read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["genome.txt"]  # no temp file left

@@ -12,6 +12,8 @@ from pathlib import Path
 import multineat
 import numpy as np
 
+from mjxevo.store.files import atomic_write
+
 NUM_INPUTS = 5  # [1.0, x, y, z, chain_length]
 NUM_OUTPUTS = 5  # [empty, brick, hinge, rot0, rot90]
 NUM_INITIAL_MUTATIONS = 10
@@ -171,11 +173,8 @@ def read_genome(path: str | Path) -> multineat.Genome:
 
 
 def write_genome(genome: multineat.Genome, path: str | Path) -> None:
-    """Write atomically (temp file + rename), so a crash never leaves half a genome."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(serialize(genome))
-    tmp.replace(path)
+    """Write atomically (`store.files.atomic_write`), so a crash never leaves half a genome."""
+    atomic_write(path, serialize(genome))
 
 
 def random_initial_genome(rng: np.random.Generator, innov_db: multineat.InnovationDatabase | None = None) -> multineat.Genome:

@@ -10,8 +10,9 @@ from typing import Protocol
 import jax
 import numpy as np
 
+from mjxevo.body import Body
 from mjxevo.brain import brain_layout, extract_params, write_back
-from mjxevo.config import LearningConfig
+from mjxevo.config import LearningConfig, Physics, Semantics
 from mjxevo.evolve.population import Individual
 from mjxevo.learn.revde import RevDE, optimize_many
 
@@ -33,6 +34,15 @@ class Evaluator(Protocol):
 class LearnJob:
     individual: Individual
     key: jax.Array  # typed PRNG key of this individual's RevDE
+
+
+def resting_samples(body: Body, task: str, semantics: Semantics, physics: Physics, duration: float) -> np.ndarray:
+    """The (S, 7) samples of a robot without hinges, which never learns (SPEC §4.2) but can be a
+    generation's best: one episode on C MuJoCo, in which it only settles."""
+    from mjxevo.sim.cpu import simulate
+
+    traj = simulate(body, np.zeros(0), task, semantics, physics, duration)
+    return np.concatenate([traj.positions, traj.quaternions], axis=1)
 
 
 def learn(jobs: Sequence[LearnJob], learning: LearningConfig, engine: Evaluator, task: str, duration: float) -> int:

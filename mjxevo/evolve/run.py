@@ -13,11 +13,15 @@ individual id).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import hashlib
 import importlib.metadata
 import importlib.util
+import os
 import platform
 import re
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,14 +33,27 @@ import orbax.checkpoint as ocp
 
 from mjxevo.body import descriptors, develop
 from mjxevo.body import genotype as body_genotype
-from mjxevo.config import ConfigError, ExperimentConfig
-from mjxevo.evolve.learning import LearnJob, learn
+from mjxevo.config import MAX_SEED, ConfigError, ExperimentConfig, check_seed
+from mjxevo.evolve.learning import LearnJob, learn, resting_samples
 from mjxevo.evolve.population import Individual, initial_population, rank_fitness, reproduce, select_parents, select_survivors
-from mjxevo.store.db import GenerationRecord, IndividualRecord, ResultsDB
+from mjxevo.store.db import GenerationRecord, IndividualRecord, ResultsDB, canonical_json
 
 
 class RunExistsError(RuntimeError):
     pass
+
+
+FAULT_EXIT = 86
+MAX_SEEDS = 100_000  # in one sweep
+
+
+def _fault(point: str, generation: int, run: int) -> None:
+    """For the kill tests: MJXEVO_FAULT="point:generation[:run]" ends the process at that point as a
+    kill would (no cleanup). Points: `learned` (a generation learned, nothing written), `written` (run
+    index `run` of the sweep written to the database, not checkpointed), `checkpointed` (and saved)."""
+    spec = os.environ.get("MJXEVO_FAULT")
+    if spec and spec in (f"{point}:{generation}", f"{point}:{generation}:{run}"):
+        os._exit(FAULT_EXIT)
 
 
 def versions() -> dict[str, str]:
@@ -120,28 +137,93 @@ class Sweep:
         self.stop_after = stop_after  # for tests: stop after this many generations in this process
         for config in {c.name: c for c, _ in runs}.values():
             check_engine(config)
+        for _, seed in runs:
+            check_seed(seed)
         names = [f"{c.name}/seed{s}" for c, s in runs]
-        if len(set(names)) != len(names):
-            raise ValueError("duplicate (config name, seed) in the sweep")
+        twice = sorted(n for n, k in collections.Counter(names).items() if k > 1)
+        if twice:
+            raise ValueError(f"the sweep names run(s) {', '.join(twice)} more than once (a config name with a seed, "
+                             "from two config files with the same `name` or a repeated seed)")
         ckdir = self.out / "checkpoints"
-        existing = (self.out / "results.sqlite").exists() or (ckdir.exists() and any(ckdir.iterdir()))
+        db_path = self.out / "results.sqlite"
+        existing = db_path.exists() or (ckdir.exists() and any(ckdir.iterdir()))
         if existing and not resume:
             raise RunExistsError(f"{self.out}: results already exist; pass --resume to continue, or choose another --out")
         self.out.mkdir(parents=True, exist_ok=True)
-        self.db = ResultsDB(self.out / "results.sqlite")
+        self.db = ResultsDB(db_path)
+        if resume:
+            self._check_resumed_runs(names)
         self.runs: list[Run] = []
         self._managers: dict[str, ocp.CheckpointManager] = {}
         for config, seed in runs:
             run = Run(config, seed, np.random.default_rng(seed), body_genotype.innovation_database())
             run.run_id = self.db.run_id(run.name, seed, config.to_dict(), versions())
-            mgr = ocp.CheckpointManager(
+            self._managers[run.name] = ocp.CheckpointManager(
                 (ckdir / _safe(run.name)).absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
             )
-            self._managers[run.name] = mgr
-            if resume and mgr.latest_step() is not None:
-                self._restore(run, int(mgr.latest_step()))
-            self.db.delete_generations_after(run.run_id, run.generation)
             self.runs.append(run)
+        if resume:
+            self._resume()
+
+    def _check_resumed_runs(self, names: list[str]) -> None:
+        """A resume must name the runs the output was started with: a new seed or config name would
+        otherwise start a second run beside them in the same folder."""
+        rows = self.db.runs()
+        stored = {r["name"]: r["run_id"] for r in rows}
+        started = any(self.db.last_generation(i) is not None for i in stored.values())
+        new = [n for n in names if n not in stored]
+        if started and new:
+            raise RunExistsError(
+                f"{self.db.path}: --resume: this output holds run(s) {', '.join(sorted(stored))}, not {', '.join(new)}; "
+                "resume with the configs and seeds it was started with, or choose another --out"
+            )
+        now = versions()
+        changed = sorted({k for r in rows for k, v in r["versions"].items() if now.get(k, v) != v})
+        if changed:  # identical results need the same stack; say so, but let the user go on
+            was = {k: sorted({r["versions"][k] for r in rows if k in r["versions"]}) for k in changed}
+            print(f"{self.db.path}: warning: resuming with other package versions than the runs were started with: "
+                  + "; ".join(f"{k} {'/'.join(was[k])} -> {now[k]}" for k in changed), file=sys.stderr)
+
+    def _resume(self) -> None:
+        """Restore every run from its checkpoint, all at the same sweep step, and drop what a kill left
+        after it. Generation g is written to the database before its checkpoint, so a run's database
+        may be one generation ahead of its checkpoint; and runs are checkpointed one after another, so
+        a sweep killed mid-step may have some runs one generation ahead of the others. Those are
+        rolled back to their previous checkpoint (two are kept), so that every generation is learned
+        in the same batches as in an uninterrupted sweep."""
+        last = {}
+        for run in self.runs:
+            step = self._managers[run.name].latest_step()
+            last[run.name] = -1 if step is None else int(step)
+            stored = self.db.last_generation(run.run_id)
+            stored = -1 if stored is None else stored
+            if not last[run.name] <= stored <= last[run.name] + 1:
+                where = self._managers[run.name].directory
+                ck = f"its checkpoint ({where}) is at generation {last[run.name]}" if step is not None else f"it has no checkpoint in {where}"
+                raise RunExistsError(
+                    f"{self.db.path}: --resume: the database holds generations up to {stored} of run {run.name}, but {ck}; "
+                    "a killed run leaves at most one generation more in the database than in its checkpoint, "
+                    "so this output was changed by hand: nothing was resumed or deleted"
+                )
+        unfinished = [last[r.name] for r in self.runs if last[r.name] < r.config.evolution.generations - 1]
+        floor = min(unfinished) if unfinished else None
+        for run in self.runs:
+            mgr = self._managers[run.name]
+            target = last[run.name] if floor is None else min(last[run.name], floor)
+            if target >= 0:
+                if target not in mgr.all_steps():
+                    raise RunExistsError(f"{mgr.directory}: --resume: the sweep's other runs need generation {target} of "
+                                         f"{run.name}, whose checkpoint is gone (steps {sorted(mgr.all_steps())})")
+                self._restore(run, target)
+            for step in mgr.all_steps():  # checkpoints first: a kill in between leaves a valid state
+                if step > target:
+                    mgr.delete(step)
+            self.db.delete_generations_after(run.run_id, target)
+        starts = sorted({r.generation + 1 for r in self.runs if not r.done})
+        if all(v < 0 for v in last.values()):
+            print(f"{self.out}: --resume found no checkpoint; starting at generation 0", file=sys.stderr)
+        elif starts:
+            print(f"{self.out}: resuming {len(self.runs)} run(s) at generation {', '.join(map(str, starts))}", file=sys.stderr)
 
     # --- the loop -------------------------------------------------------------------------------
     def run(self) -> None:
@@ -195,8 +277,9 @@ class Sweep:
             jobs = [LearnJob(ind, run.key(run.generation + 1, ind.id)) for run, ind in members]
             episodes += learn(jobs, learning, self.engines[ekey], task, duration)
         wall = time.perf_counter() - t0
+        _fault("learned", active[0].generation + 1, 0)
         bests, means = [], []
-        for run in active:
+        for index, run in enumerate(active):
             g = run.generation + 1
             kids = newborn[run.name]
             for ind in kids:
@@ -210,7 +293,9 @@ class Sweep:
             bests.append(float(finals.max()))
             means.append(float(np.mean(finals[np.isfinite(finals)])) if np.isfinite(finals).any() else -np.inf)
             self._write(run, kids, wall, bests[-1], means[-1])
+            _fault("written", g, index)
             self._checkpoint(run)
+            _fault("checkpointed", g, index)
         return {"best": max(bests), "mean": float(np.mean(means)), "episodes_per_s": episodes / max(wall, 1e-9)}
 
     # --- results --------------------------------------------------------------------------------
@@ -233,6 +318,9 @@ class Sweep:
                 )
             )
         top = max(run.population, key=lambda i: rank_fitness(i.final_fitness))
+        if top.best_samples is None and top.body.num_hinges == 0:  # kept, and checkpointed, with the robot
+            c = run.config
+            top.best_samples = resting_samples(top.body, c.task, c.semantics, c.physics, c.episode_duration)
         learners = [i for i in kids if i.body.num_hinges > 0]
         self.db.write_generation(
             run.run_id,
@@ -264,6 +352,8 @@ class Sweep:
             s = samples[0].shape[0]
             arrays["samples"] = np.stack([i.best_samples if i.best_samples is not None else np.full((s, 7), np.nan) for i in pop])
         meta = {
+            "run": run.name,
+            "config_sha256": config_digest(run.config),
             "generation": run.generation,
             "next_id": run.next_id,
             "rng": run.rng.bit_generator.state,
@@ -283,6 +373,10 @@ class Sweep:
     def _restore(self, run: Run, step: int) -> None:
         r = self._managers[run.name].restore(step, args=ocp.args.Composite(arrays=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()))
         a, m = r["arrays"], r["meta"]
+        for field, mine in (("run", run.name), ("config_sha256", config_digest(run.config))):
+            if m.get(field, mine) != mine:  # absent in checkpoints of older versions
+                raise RunExistsError(f"{self._managers[run.name].directory}: checkpoint {step} belongs to another "
+                                     f"{'run' if field == 'run' else 'config'} ({field} {m[field]!r}, expected {mine!r})")
         run.generation, run.next_id = int(m["generation"]), int(m["next_id"])
         run.rng.bit_generator.state = m["rng"]
         run.innov_db = multineat.InnovationDatabase()
@@ -318,6 +412,11 @@ class Sweep:
         self.db.close()
 
 
+def config_digest(config: ExperimentConfig) -> str:
+    """SHA-256 of the config as the database stores it (canonical JSON)."""
+    return hashlib.sha256(canonical_json(config.to_dict()).encode()).hexdigest()
+
+
 def _pad(curve: np.ndarray | None, n: int) -> np.ndarray:
     out = np.full(n, np.nan)
     if curve is not None and len(curve):
@@ -339,11 +438,19 @@ def parse_seeds(spec: str) -> list[int]:
         elif m := re.fullmatch(r"(\d+)-(\d+)", part):
             lo, hi = int(m.group(1)), int(m.group(2))
             if hi < lo:
-                raise ValueError(f"seed range {part!r} is empty")
+                raise ValueError(f"--seeds: range {part!r} is empty")
+            if hi - lo >= MAX_SEEDS:
+                raise ValueError(f"--seeds: range {part!r} has more than {MAX_SEEDS} seeds")
             out.extend(range(lo, hi + 1))
         else:
-            raise ValueError(f"bad seed list {spec!r}: expected e.g. 0-9 or 1,3,5")
+            raise ValueError(f"--seeds: bad seed list {spec!r}: expected e.g. 0-9 or 1,3,5")
+    for seed in out:
+        if seed > MAX_SEED:
+            raise ValueError(f"--seeds: seed {seed} is above {MAX_SEED}")
+    twice = sorted(s for s, n in collections.Counter(out).items() if n > 1)
+    if twice:
+        raise ValueError(f"--seeds: seed(s) {', '.join(map(str, twice))} listed more than once in {spec!r}")
     return out
 
 
-__all__ = ["Run", "RunExistsError", "Sweep", "parse_seeds", "versions"]
+__all__ = ["Run", "RunExistsError", "Sweep", "config_digest", "parse_seeds", "versions"]
