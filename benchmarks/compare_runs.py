@@ -53,7 +53,11 @@ def compare(paths: list[Path], impl: str) -> dict:
             dict(a=a, b=b, episodes=int(x.size), on_cpu_left_out=left_out, identical=int(np.sum(x == y)),
                  max_abs_diff=float(diff.max()), median_abs_diff=float(np.median(diff)), spearman=float(spearmanr(x, y).statistic))
         )
-    return dict(command=" ".join(sys.argv), impl=impl, workload_sha256=workloads.pop(), pairs=pairs)
+    # the runs' card and versions, from the files themselves (this comparison runs on any host)
+    sources = {str(p): {k: json.loads(p.read_text()).get(k) for k in ("card", "jax", "mujoco", "warp", "command")} for p in paths}
+    same = {k: next(iter(v)) for k in ("card", "jax", "mujoco", "warp") if len(v := {s[k] for s in sources.values()}) == 1}
+    return dict(command=" ".join(sys.argv), impl=impl, workload_sha256=workloads.pop(), **same,
+                episodes=pairs[0]["episodes"] + pairs[0]["on_cpu_left_out"], sources=sources, pairs=pairs)
 
 
 def main() -> None:
