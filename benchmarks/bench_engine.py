@@ -17,12 +17,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
-import importlib.metadata
 import json
 import multiprocessing
 import os
 import platform
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -34,6 +32,10 @@ from mjxevo.body import develop
 from mjxevo.body import genotype as G
 from mjxevo.brain import cpg_network
 from mjxevo.config import PHYSICS_PRESETS, Physics, fast_physics, semantics
+
+sys.path.insert(0, str(Path(__file__).parent))
+from provenance import card, warp_version  # noqa: E402,F401  (re-exported to the other benchmarks)
+from provenance import write_json as _write  # noqa: E402
 
 
 def workload(num_bodies: int, candidates: int, seed: int):
@@ -217,27 +219,6 @@ def per_template_study(bodies, params, task, physics, duration, library, impl, c
             rows.append(row)
             print(f"per-template: {row}", flush=True)
     return rows
-
-
-def _write(path: Path, result: dict) -> None:
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    tmp.replace(path)
-
-
-def warp_version() -> str | None:
-    """warp-lang's version, or None where it is not installed (MuJoCo Warp's runtime)."""
-    try:
-        return importlib.metadata.version("warp-lang")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def card() -> str:
-    try:
-        return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True, timeout=20).stdout.strip() or "cpu"
-    except (OSError, subprocess.SubprocessError):
-        return "cpu"
 
 
 def main() -> None:

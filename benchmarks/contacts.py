@@ -19,6 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from fidelity import make_pairs  # noqa: E402
+from provenance import provenance, write_json  # noqa: E402
 
 from mjxevo.config import PHYSICS_PRESETS, Physics  # noqa: E402
 
@@ -62,14 +63,14 @@ def main() -> None:
     cdf = np.cumsum(total) / total.sum()
     per_episode_max = [int(np.max(np.nonzero(h)[0])) for h in hists]
     result = {
-        "command": " ".join(sys.argv), "task": a.task, "physics_preset": a.physics, "pairs": a.pairs,
+        **provenance(), "task": a.task, "physics_preset": a.physics, "pairs": a.pairs,
         "steps": int(total.sum()), "histogram": total.tolist(),
         "max_active": int(np.max(np.nonzero(total)[0])),
         "quantiles": {q: int(np.searchsorted(cdf, q)) for q in (0.5, 0.9, 0.99, 0.999, 0.9999)},
         "episode_max_quantiles": {q: float(np.quantile(per_episode_max, q)) for q in (0.5, 0.9, 0.99, 1.0)},
         "fraction_of_steps_over": {k: float(1 - cdf[k]) for k in (8, 12, 16, 20, 24, 32)},
     }
-    a.out.write_text(json.dumps(result, indent=1))
+    write_json(a.out, result)
     print(json.dumps({k: v for k, v in result.items() if k != "histogram"}, indent=1))
 
 

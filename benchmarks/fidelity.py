@@ -15,7 +15,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -28,6 +27,9 @@ from mjxevo.body import genotype as G
 from mjxevo.brain import brain_layout, extract_params
 from mjxevo.brain import genotype as B
 from mjxevo.config import PHYSICS_PRESETS, Physics, semantics
+
+sys.path.insert(0, str(Path(__file__).parent))
+from provenance import provenance, write_json  # noqa: E402
 
 
 def make_pairs(n: int, seed: int) -> list[tuple[str, np.ndarray]]:
@@ -73,8 +75,6 @@ def run(args: argparse.Namespace) -> None:
         res = engine.evaluate(bodies, [p[None, :] for _, p in pairs], args.task, duration=args.duration)
         fitness = [float(f[0]) for f in res.fitness]
     wall = time.perf_counter() - t0
-    import mujoco
-
     result = {
         "task": args.task,
         "physics_preset": args.physics,
@@ -86,14 +86,10 @@ def run(args: argparse.Namespace) -> None:
         "library": [args.max_hinges, args.slack] if args.engine == "mjx" else None,
         "fitness": fitness,
         "wall_s": wall,
-        "mujoco": mujoco.__version__,
-        "host": platform.node(),
+        **provenance(),
         "cpus": os.cpu_count(),
-        "command": " ".join(sys.argv),
     }
-    tmp = Path(str(args.out) + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    tmp.replace(args.out)
+    write_json(args.out, result)
     print(f"{args.task} {args.physics} {args.engine}: {len(fitness)} pairs in {wall:.1f} s -> {args.out}")
 
 
@@ -116,7 +112,7 @@ def compare(args: argparse.Namespace) -> None:
         rows.append({"candidate": path, "physics_preset": c["physics_preset"], "engine": c["engine"], "spearman": rho, "median_abs_diff": mad, "nonfinite": int((~ok).sum()), "wall_s": c["wall_s"]})
         print(f"{c['physics_preset'] + ' / ' + c['engine']:40s} {rho:9.3f} {mad:10.4f} {np.median(np.abs(f0)):11.4f} {int((~ok).sum()):9d} {c['wall_s']:8.1f}")
     if args.out:
-        Path(args.out).write_text(json.dumps({"reference": args.reference, "task": ref["task"], "rows": rows}, indent=1))
+        write_json(args.out, {**provenance(), "reference": args.reference, "task": ref["task"], "rows": rows})
 
 
 def main() -> None:

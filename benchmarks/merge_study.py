@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_engine import _write, workload  # noqa: E402
+from provenance import provenance  # noqa: E402
 
 from mjxevo.sim import hinge_trees as ht  # noqa: E402
 from mjxevo.sim.engine import GPU_LIBRARY  # noqa: E402
@@ -61,7 +62,7 @@ def main() -> None:
     trees_boxes = [node_boxes(b) for b in bodies]
     base = TemplateLibrary.build(*GPU_LIBRARY)
     libs = {"gpu_library": base, "shared_tight_slots": shared_slots(base)}
-    result = {"command": " ".join(sys.argv), "runs": a.runs, "bodies": len(bodies), "candidates": a.candidates, "rows": []}
+    result = {**provenance(), "runs": a.runs, "bodies": len(bodies), "candidates": a.candidates, "rows": []}
     for name, lib in libs.items():
         for mb in a.merge_below:
             row = {"library": name, "merge_below": mb, **groups(lib, trees_boxes, a.candidates, mb)}

@@ -21,6 +21,9 @@ from mjxevo.body import genotype as G
 from mjxevo.sim import hinge_trees as ht
 from mjxevo.sim.templates import TemplateLibrary
 
+sys.path.insert(0, str(Path(__file__).parent))
+from provenance import provenance, write_json  # noqa: E402
+
 SETTINGS = [(12, 0.0), (12, 0.25), (12, 0.34), (12, 0.5), (12, 0.75), (12, 1.0), (11, 0.5), (13, 0.5), (12, 10.0)]
 
 
@@ -62,9 +65,9 @@ def main() -> None:
     hinges = collections.Counter()
     for t, c in dist.items():
         hinges[ht.num_hinges(t)] += c
-    a.out.write_text(json.dumps({"command": " ".join(sys.argv), "samples": a.samples, "robots_with_hinges": w,
+    write_json(a.out, {**provenance(), "samples": a.samples, "robots_with_hinges": w,
                                  "distinct_hinge_trees": len(dist), "hinge_count_histogram": dict(sorted(hinges.items())),
-                                 "rows": rows}, indent=1))
+                                 "rows": rows})
 
 
 if __name__ == "__main__":

@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write, warp_version  # noqa: E402
+from bench_engine import _write  # noqa: E402
+from provenance import provenance  # noqa: E402
 
 
 def main() -> None:
@@ -34,7 +35,6 @@ def main() -> None:
     p.add_argument("--templates", type=int, nargs="+", default=[0, 1, 2, 3])
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
-    import mujoco
     import warp as wp
     from mujoco.mjx.third_party import mujoco_warp as mjw
     from mujoco.mjx.third_party.mujoco_warp import _src
@@ -81,7 +81,7 @@ def main() -> None:
 
     physics = fast_physics(a.task)
     engine = Engine(physics=physics, semantics=semantics("reference"), impl="jax", library=TemplateLibrary.build(*GPU_LIBRARY))
-    result = {"command": " ".join(sys.argv), "mujoco": mujoco.__version__, "warp": warp_version(), "task": a.task,
+    result = {**provenance(), "nworld": 1, "task": a.task,
               "library": list(GPU_LIBRARY), "rows": []}
     for ti in a.templates:
         tpl = engine.library.templates[ti]
