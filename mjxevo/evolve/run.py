@@ -151,19 +151,23 @@ class Sweep:
             raise RunExistsError(f"{self.out}: results already exist; pass --resume to continue, or choose another --out")
         self.out.mkdir(parents=True, exist_ok=True)
         self.db = ResultsDB(db_path)
-        if resume:
-            self._check_resumed_runs(names)
         self.runs: list[Run] = []
         self._managers: dict[str, ocp.CheckpointManager] = {}
-        for config, seed in runs:
-            run = Run(config, seed, np.random.default_rng(seed), body_genotype.innovation_database())
-            run.run_id = self.db.run_id(run.name, seed, config.to_dict(), versions())
-            self._managers[run.name] = ocp.CheckpointManager(
-                (ckdir / _safe(run.name)).absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
-            )
-            self.runs.append(run)
-        if resume:
-            self._resume()
+        try:
+            if resume:
+                self._check_resumed_runs(names)
+            for config, seed in runs:
+                run = Run(config, seed, np.random.default_rng(seed), body_genotype.innovation_database())
+                run.run_id = self.db.run_id(run.name, seed, config.to_dict(), versions())
+                self._managers[run.name] = ocp.CheckpointManager(
+                    (ckdir / _safe(run.name)).absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=2, create=True)
+                )
+                self.runs.append(run)
+            if resume:
+                self._resume()
+        except BaseException:  # a refused resume leaves the files closed (the engines are the caller's)
+            self._close_files()
+            raise
 
     def _check_resumed_runs(self, names: list[str]) -> None:
         """A resume must name the runs the output was started with: a new seed or config name would
@@ -407,6 +411,9 @@ class Sweep:
         for e in self.engines.values():
             if hasattr(e, "close"):
                 e.close()
+        self._close_files()
+
+    def _close_files(self) -> None:
         for mgr in self._managers.values():
             mgr.close()
         self.db.close()
