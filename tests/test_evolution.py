@@ -296,6 +296,10 @@ def test_resume_refuses_runs_the_output_was_not_started_with(tmp_path, capsys):
     s.close()
     with pytest.raises(RuntimeError, match="holds run\\(s\\) t/seed0, not t/seed1"):
         _sweep(tmp_path, [(cfg, 1)], resume=True)
+    # a part of a sweep, even one that has not started: the rest would fall generations behind
+    _sweep(tmp_path, [(cfg, 0), (cfg, 1)], name="pair").close()
+    with pytest.raises(RuntimeError, match="t/seed1 would be left behind"):
+        _sweep(tmp_path, [(cfg, 0)], name="pair", resume=True)
     # and an output without checkpoints says that it starts afresh
     _sweep(tmp_path, [(cfg, 0)], name="empty", resume=True).close()
     assert "no checkpoint; starting at generation 0" in capsys.readouterr().err
@@ -332,38 +336,78 @@ class BatchEngine(FakeEngine):
         return EngineResult([f + 1e-3 * n for f in res.fitness], res.samples)
 
 
-def fault_sweep(out: str, resume: bool) -> Sweep:
-    """Two runs of a sweep on BatchEngine (also run by the subprocess of the fault tests)."""
-    cfg = _config(evolution={"population_size": 6, "offspring_size": 3, "generations": 3})
-    return Sweep([(cfg, 0), (cfg, 1)], out, resume=resume, progress=False, engines={engine_key(cfg): BatchEngine()})
+def fault_sweep(out: str, resume: bool, mixed: bool = False) -> Sweep:
+    """Two runs of a sweep on BatchEngine (also run by the subprocess of the fault tests): seeds 0
+    and 1 of one config, or (`mixed`) configs `a` of 2 generations and `b` of 3."""
+    evolution = {"population_size": 6, "offspring_size": 3, "generations": 3}
+    if mixed:
+        runs = [(_config(name="a", evolution={**evolution, "generations": 2}), 0), (_config(name="b", evolution=evolution), 0)]
+    else:
+        cfg = _config(evolution=evolution)
+        runs = [(cfg, 0), (cfg, 1)]
+    return Sweep(runs, out, resume=resume, progress=False, engines={engine_key(runs[0][0]): BatchEngine()})
 
 
-@pytest.mark.parametrize("fault, stored, saved", [
-    ("learned:1", (0, 0), (0, 0)),  # mid-generation: generation 1 learned, nothing of it written
-    ("written:1:0", (1, 0), (0, 0)),  # run 0's generation 1 in the database, not in its checkpoint
-    ("checkpointed:1:0", (1, 0), (1, 0)),  # run 0 a generation ahead of run 1
+@pytest.mark.parametrize("fault, mixed, stored, saved", [
+    ("learned:1", False, (0, 0), (0, 0)),  # mid-generation: generation 1 learned, nothing of it written
+    ("written:1:0", False, (1, 0), (0, 0)),  # run 0's generation 1 in the database, not in its checkpoint
+    ("checkpointed:1:0", False, (1, 0), (1, 0)),  # run 0 a generation ahead of run 1
+    ("checkpointed:1:0", True, (1, 0), (1, 0)),  # run 0 finished (its last generation), run 1 not: rolled back too
 ])
-def test_sweep_killed_at_a_fault_point_resumes_to_identical_results(tmp_path, fault, stored, saved):
+def test_sweep_killed_at_a_fault_point_resumes_to_identical_results(tmp_path, fault, mixed, stored, saved):
     from mjxevo.evolve.run import FAULT_EXIT
     from mjxevo.store.db import ResultsDB
 
-    ref = fault_sweep(str(tmp_path / "ref"), False)
+    ref = fault_sweep(str(tmp_path / "ref"), False, mixed)
     ref.run()
     out = tmp_path / "killed"
-    script = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import test_evolution as T; T.fault_sweep(sys.argv[1], False).run()"
+    script = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import test_evolution as T; "
+              f"T.fault_sweep(sys.argv[1], False, {mixed}).run()")
     res = subprocess.run([sys.executable, "-c", script, str(out)], env={**os.environ, "MJXEVO_FAULT": fault}, capture_output=True, text=True)
     assert res.returncode == FAULT_EXIT, res.stderr[-2000:]
+    assert f"MJXEVO_FAULT={fault}" in res.stderr
     with ResultsDB(out / "results.sqlite") as db:
         assert tuple(db.last_generation(r["run_id"]) for r in db.runs()) == stored
-    steps = tuple(max(int(p.name) for p in (out / "checkpoints" / f"t_seed{k}").iterdir() if p.name.isdigit()) for k in (0, 1))
+    folders = ("a_seed0", "b_seed0") if mixed else ("t_seed0", "t_seed1")
+    steps = tuple(max(int(p.name) for p in (out / "checkpoints" / f).iterdir() if p.name.isdigit()) for f in folders)
     assert steps == saved
-    resumed = fault_sweep(str(out), True)
+    resumed = fault_sweep(str(out), True, mixed)
     assert [r.generation for r in resumed.runs] == [min(saved)] * 2  # run 0 rolled back beside run 1
     resumed.run()
-    for a, b in zip(ref.runs, resumed.runs):
-        assert ref.db.dump(a.run_id) == resumed.db.dump(b.run_id)
-    ref.close()
+    dumps = [ref.db.dump(r.run_id) for r in ref.runs]
+    assert [resumed.db.dump(r.run_id) for r in resumed.runs] == dumps
     resumed.close()
+    ref.close()
+    again = fault_sweep(str(tmp_path / "ref"), True, mixed)  # a finished sweep resumes to nothing
+    assert all(r.done for r in again.runs)
+    again.run()
+    assert [again.db.dump(r.run_id) for r in again.runs] == dumps
+    again.close()
+
+
+def test_resume_refuses_checkpoints_of_another_run_and_runs_out_of_step(tmp_path):
+    from mjxevo.store.db import ResultsDB
+
+    cfg = _config()
+    s = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=1)
+    s.run()
+    s.close()
+    ck = tmp_path / "out" / "checkpoints"
+    (ck / "t_seed0").rename(ck / "swap")
+    (ck / "t_seed1").rename(ck / "t_seed0")
+    (ck / "swap").rename(ck / "t_seed1")
+    with pytest.raises(RuntimeError, match="checkpoint 0 belongs to another run \\(run 't/seed1', expected 't/seed0'\\)"):
+        _sweep(tmp_path, [(cfg, 0), (cfg, 1)], resume=True)
+    # runs two generations apart (no kill leaves that): refused, nothing deleted
+    s = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], name="apart", stop_after=1)
+    s.run()
+    s.runs, s.stop_after = s.runs[:1], 2  # then seed 0 alone, to generation 2
+    s.run()
+    s.close()
+    with pytest.raises(RuntimeError, match="t/seed0 are more than one generation ahead"):
+        _sweep(tmp_path, [(cfg, 0), (cfg, 1)], name="apart", resume=True)
+    with ResultsDB(tmp_path / "apart" / "results.sqlite") as db:
+        assert [db.last_generation(r["run_id"]) for r in db.runs()] == [2, 0]
 
 
 def _mjxevo(*args):

@@ -463,12 +463,15 @@ def test_dump_unknown_run(db):
 def test_atomic_write_replaces_whole_or_not_at_all(tmp_path, monkeypatch):
     import os
 
-    from mjxevo.store.files import atomic_write
+    from mjxevo.store.files import _umask, atomic_write
 
     path = tmp_path / "genome.txt"
-    atomic_write(path, "old")
     atomic_write(path, b"new")
-    assert path.read_text() == "new" and (path.stat().st_mode & 0o777) == 0o644
+    assert path.read_text() == "new"
+    assert (path.stat().st_mode & 0o777) == 0o666 & ~_umask()  # as a plain open() would make it
+    os.chmod(path, 0o640)
+    atomic_write(path, "newer")
+    assert path.read_text() == "newer" and (path.stat().st_mode & 0o777) == 0o640  # a replaced file keeps its mode
 
     def broken_replace(src, dst):
         raise OSError("disk gone")
@@ -476,5 +479,5 @@ def test_atomic_write_replaces_whole_or_not_at_all(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "replace", broken_replace)
     with pytest.raises(OSError, match="disk gone"):
         atomic_write(path, "half")
-    assert path.read_text() == "new"
+    assert path.read_text() == "newer"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["genome.txt"]  # no temp file left

@@ -14,6 +14,7 @@ individual id).
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import hashlib
 import importlib.metadata
@@ -53,6 +54,7 @@ def _fault(point: str, generation: int, run: int) -> None:
     index `run` of the sweep written to the database, not checkpointed), `checkpointed` (and saved)."""
     spec = os.environ.get("MJXEVO_FAULT")
     if spec and spec in (f"{point}:{generation}", f"{point}:{generation}:{run}"):
+        print(f"mjxevo: MJXEVO_FAULT={spec}: ending the process here, as a kill would", file=sys.stderr, flush=True)
         os._exit(FAULT_EXIT)
 
 
@@ -144,6 +146,10 @@ class Sweep:
         if twice:
             raise ValueError(f"the sweep names run(s) {', '.join(twice)} more than once (a config name with a seed, "
                              "from two config files with the same `name` or a repeated seed)")
+        folders = collections.Counter(_safe(n).lower() for n in set(names))
+        if any(k > 1 for k in folders.values()):  # e.g. "T" and "t": one folder on a case-insensitive file system
+            clash = sorted(n for n in set(names) if folders[_safe(n).lower()] > 1)
+            raise ValueError(f"runs {', '.join(clash)} differ only in letter case; rename a config (its `name`)")
         ckdir = self.out / "checkpoints"
         db_path = self.out / "results.sqlite"
         existing = db_path.exists() or (ckdir.exists() and any(ckdir.iterdir()))
@@ -166,20 +172,24 @@ class Sweep:
             if resume:
                 self._resume()
         except BaseException:  # a refused resume leaves the files closed (the engines are the caller's)
-            self._close_files()
+            with contextlib.suppress(Exception):
+                self._close_files()
             raise
 
     def _check_resumed_runs(self, names: list[str]) -> None:
-        """A resume must name the runs the output was started with: a new seed or config name would
-        otherwise start a second run beside them in the same folder."""
+        """A resume must name the runs the output was started with, all of them: a new seed or config
+        name would start a second run beside them in the same folder, and a part of a sweep would
+        learn in other batches and leave the rest generations behind."""
         rows = self.db.runs()
         stored = {r["name"]: r["run_id"] for r in rows}
         started = any(self.db.last_generation(i) is not None for i in stored.values())
-        new = [n for n in names if n not in stored]
-        if started and new:
+        new, left = sorted(set(names) - set(stored)), sorted(set(stored) - set(names))
+        if left or (started and new):  # (new runs in an unstarted output: a kill during __init__ registered a part)
             raise RunExistsError(
-                f"{self.db.path}: --resume: this output holds run(s) {', '.join(sorted(stored))}, not {', '.join(new)}; "
-                "resume with the configs and seeds it was started with, or choose another --out"
+                f"{self.db.path}: --resume: this output holds run(s) {', '.join(sorted(stored))}"
+                + (f", not {', '.join(new)}" if new else "") + (f"; {', '.join(left)} would be left behind" if left else "")
+                + "; resume with all the configs and seeds it was started with (a part of a sweep would learn in "
+                "other batches, and fall out of step with the rest), or choose another --out"
             )
         now = versions()
         changed = sorted({k for r in rows for k, v in r["versions"].items() if now.get(k, v) != v})
@@ -204,21 +214,28 @@ class Sweep:
             if not last[run.name] <= stored <= last[run.name] + 1:
                 where = self._managers[run.name].directory
                 ck = f"its checkpoint ({where}) is at generation {last[run.name]}" if step is not None else f"it has no checkpoint in {where}"
+                held = f"generations up to {stored}" if stored >= 0 else "no generation"
                 raise RunExistsError(
-                    f"{self.db.path}: --resume: the database holds generations up to {stored} of run {run.name}, but {ck}; "
+                    f"{self.db.path}: --resume: the database holds {held} of run {run.name}, but {ck}; "
                     "a killed run leaves at most one generation more in the database than in its checkpoint, "
-                    "so this output was changed by hand: nothing was resumed or deleted"
+                    "so part of this output was changed by hand or lost: nothing was resumed or deleted"
                 )
         unfinished = [last[r.name] for r in self.runs if last[r.name] < r.config.evolution.generations - 1]
         floor = min(unfinished) if unfinished else None
-        for run in self.runs:
-            mgr = self._managers[run.name]
-            target = last[run.name] if floor is None else min(last[run.name], floor)
+        ahead = [n for n, v in last.items() if floor is not None and v > floor + 1]
+        if ahead:
+            raise RunExistsError(f"{self.out}: --resume: run(s) {', '.join(ahead)} are more than one generation ahead of "
+                                 f"the sweep's others (at {floor}), which a kill cannot leave: nothing was resumed or deleted")
+        targets = {r.name: last[r.name] if floor is None else min(last[r.name], floor) for r in self.runs}
+        for run in self.runs:  # every restore (and its checks) before anything is deleted
+            mgr, target = self._managers[run.name], targets[run.name]
             if target >= 0:
                 if target not in mgr.all_steps():
                     raise RunExistsError(f"{mgr.directory}: --resume: the sweep's other runs need generation {target} of "
                                          f"{run.name}, whose checkpoint is gone (steps {sorted(mgr.all_steps())})")
                 self._restore(run, target)
+        for run in self.runs:
+            mgr, target = self._managers[run.name], targets[run.name]
             for step in mgr.all_steps():  # checkpoints first: a kill in between leaves a valid state
                 if step > target:
                     mgr.delete(step)
@@ -440,17 +457,19 @@ def parse_seeds(spec: str) -> list[int]:
     out: list[int] = []
     for part in spec.split(","):
         part = part.strip()
-        if re.fullmatch(r"\d+", part):
+        if re.fullmatch(r"[0-9]+", part):
             out.append(int(part))
-        elif m := re.fullmatch(r"(\d+)-(\d+)", part):
+        elif m := re.fullmatch(r"([0-9]+)-([0-9]+)", part):
             lo, hi = int(m.group(1)), int(m.group(2))
             if hi < lo:
                 raise ValueError(f"--seeds: range {part!r} is empty")
-            if hi - lo >= MAX_SEEDS:
-                raise ValueError(f"--seeds: range {part!r} has more than {MAX_SEEDS} seeds")
+            if len(out) + hi - lo >= MAX_SEEDS:
+                raise ValueError(f"--seeds: {spec!r} has more than {MAX_SEEDS} seeds")
             out.extend(range(lo, hi + 1))
         else:
             raise ValueError(f"--seeds: bad seed list {spec!r}: expected e.g. 0-9 or 1,3,5")
+    if len(out) > MAX_SEEDS:
+        raise ValueError(f"--seeds: {spec!r} has more than {MAX_SEEDS} seeds")
     for seed in out:
         if seed > MAX_SEED:
             raise ValueError(f"--seeds: seed {seed} is above {MAX_SEED}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -12,15 +13,34 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
     """Write `data` to `path` through a uniquely named temp file in the same folder (so the rename
     stays on one file system), flushed to disk before it replaces `path`; removed if anything fails."""
     path = Path(path)
+    try:
+        mode = stat.S_IMODE(path.stat().st_mode)  # a replaced file keeps its mode
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()  # as open() would create it (mkstemp's is 0600)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data.encode() if isinstance(data, str) else data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 would make results unreadable to the group
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    with contextlib.suppress(OSError):  # the rename itself on disk (POSIX; not possible everywhere)
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+
+
+def _umask() -> int:
+    # os.umask can only read it by setting it, which would race with other threads creating files
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    return 0o022
