@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_engine import _write, card, warp_version  # noqa: E402
 
 from mjxevo.config import ENGINES, load_experiment  # noqa: E402
-from mjxevo.evolve.run import Sweep, engine_key, make_engine, parse_seeds  # noqa: E402
+from mjxevo.evolve.run import Sweep, engine_key, learning_group, make_engine, parse_seeds  # noqa: E402
 
 
 class DeadlineReached(Exception):
@@ -156,15 +156,16 @@ def main() -> None:
             engines[engine_key(c)] = RoundTimer(engine, f"{c.engine}#{len(engines)}", rounds, deadline, after_round)
             result.setdefault("engine_options", {})[engines[engine_key(c)].name] = {
                 k: getattr(engine, k) for k in ("cpu_below", "cpu_group_episodes", "buckets") if hasattr(engine, k)}
-    # the learning groups of a generation, as Sweep.step forms them, and their engine calls
+    # the learning groups of a generation (Sweep.step's) and their rounds: RoundTimer keys a round by
+    # engine, task and duration, so two groups that differ only in learning settings would mix
     groups, learning = {}, {}
     for c in configs:
-        key = (engines[engine_key(c)].name, c.task, c.episode_duration)
-        # Sweep.step also splits by learning settings; the rounds here are keyed without them
-        if learning.setdefault(key, c.learning) != c.learning:
+        ekey, task, duration, settings = learning_group(c)
+        key = (engines[ekey].name, task, duration)
+        if learning.setdefault(key, settings) != settings:
             p.error(f"{c.name}: learning settings differ from another config of the same engine, task and duration; "
                     "time such configs in separate benchmarks")
-        groups[key] = c.learning.generations
+        groups[key] = settings.generations
     out_dir = Path(tempfile.mkdtemp(prefix="mjxevo-bench-"))
     sweep = Sweep(runs, out_dir, progress=False, verbose=True, engines=engines)
     gens = configs[0].evolution.generations

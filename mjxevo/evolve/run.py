@@ -106,6 +106,12 @@ def engine_key(config: ExperimentConfig) -> tuple:
     return (config.engine, config.physics, config.semantics, config.offload)
 
 
+def learning_group(config: ExperimentConfig) -> tuple:
+    """The newborns of runs whose configs share this key learn together: one engine call per RevDE
+    round (`Sweep.step`)."""
+    return (engine_key(config), config.task, config.episode_duration, config.learning)
+
+
 def make_engine(config: ExperimentConfig, verbose: bool = False, **options):
     """The config's engine; the config's `offload`, then `options`, go to `Engine` (benchmarks)."""
     if config.engine == "cpu":
@@ -288,9 +294,7 @@ class Sweep:
         # learning: everything that shares an engine, task and episode length is batched together
         groups: dict[tuple, list[tuple[Run, Individual]]] = {}
         for run in active:
-            c = run.config
-            key = (engine_key(c), c.task, c.episode_duration, c.learning)
-            groups.setdefault(key, []).extend((run, ind) for ind in newborn[run.name])
+            groups.setdefault(learning_group(run.config), []).extend((run, ind) for ind in newborn[run.name])
         episodes = 0
         for (ekey, task, duration, learning), members in groups.items():
             if ekey not in self.engines:
@@ -479,4 +483,4 @@ def parse_seeds(spec: str) -> list[int]:
     return out
 
 
-__all__ = ["Run", "RunExistsError", "Sweep", "config_digest", "parse_seeds", "versions"]
+__all__ = ["Run", "RunExistsError", "Sweep", "config_digest", "engine_key", "learning_group", "make_engine", "parse_seeds", "versions"]
