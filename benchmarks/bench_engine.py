@@ -34,7 +34,7 @@ from mjxevo.brain import cpg_network
 from mjxevo.config import PHYSICS_PRESETS, Physics, fast_physics, semantics
 
 sys.path.insert(0, str(Path(__file__).parent))
-from provenance import card, warp_version  # noqa: E402,F401  (re-exported to the other benchmarks)
+from provenance import card, warp_version  # noqa: E402
 from provenance import write_json as _write  # noqa: E402
 
 

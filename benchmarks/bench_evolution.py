@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write, card, warp_version  # noqa: E402
+from provenance import card, warp_version  # noqa: E402
+from provenance import write_json as _write  # noqa: E402
 
 from mjxevo.config import ENGINES, load_experiment  # noqa: E402
 from mjxevo.evolve.run import Sweep, engine_key, learning_group, make_engine, parse_seeds  # noqa: E402

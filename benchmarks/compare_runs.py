@@ -22,12 +22,11 @@ import numpy as np
 from scipy.stats import spearmanr
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write  # noqa: E402
+from provenance import write_json as _write  # noqa: E402
 
 
-def fitness_of(path: Path, impl: str) -> tuple[str, list[list[float]], set[int]]:
+def fitness_of(path: Path, data: dict, impl: str) -> tuple[str, list[list[float]], set[int]]:
     """The file's workload digest, its first `impl` engine run's per-body fitness and offloaded bodies."""
-    data = json.loads(path.read_text())
     runs = [r for r in data.get("engine_runs", []) if r.get("impl") == impl and "fitness" in r]
     if not runs:
         sys.exit(f"{path}: no engine run of impl {impl!r} with per-episode fitness")
@@ -35,7 +34,8 @@ def fitness_of(path: Path, impl: str) -> tuple[str, list[list[float]], set[int]]
 
 
 def compare(paths: list[Path], impl: str) -> dict:
-    loaded = {str(p): fitness_of(p, impl) for p in paths}
+    files = {str(p): json.loads(p.read_text()) for p in paths}
+    loaded = {name: fitness_of(Path(name), data, impl) for name, data in files.items()}
     workloads = {w for w, _, _ in loaded.values()}
     if len(workloads) != 1:
         sys.exit(f"the files hold different workloads: {sorted(workloads)}")
@@ -54,7 +54,7 @@ def compare(paths: list[Path], impl: str) -> dict:
                  max_abs_diff=float(diff.max()), median_abs_diff=float(np.median(diff)), spearman=float(spearmanr(x, y).statistic))
         )
     # the runs' card and versions, from the files themselves (this comparison runs on any host)
-    sources = {str(p): {k: json.loads(p.read_text()).get(k) for k in ("card", "jax", "mujoco", "warp", "command")} for p in paths}
+    sources = {name: {k: data.get(k) for k in ("card", "jax", "mujoco", "warp", "command")} for name, data in files.items()}
     same = {k: next(iter(v)) for k in ("card", "jax", "mujoco", "warp") if len(v := {s[k] for s in sources.values()}) == 1}
     return dict(command=" ".join(sys.argv), impl=impl, workload_sha256=workloads.pop(), **same,
                 episodes=pairs[0]["episodes"] + pairs[0]["on_cpu_left_out"], sources=sources, pairs=pairs)

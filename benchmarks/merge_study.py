@@ -15,8 +15,9 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write, workload  # noqa: E402
+from bench_engine import workload  # noqa: E402
 from provenance import provenance  # noqa: E402
+from provenance import write_json as _write  # noqa: E402
 
 from mjxevo.sim import hinge_trees as ht  # noqa: E402
 from mjxevo.sim.engine import GPU_LIBRARY  # noqa: E402

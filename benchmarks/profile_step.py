@@ -28,7 +28,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write, card, workload  # noqa: E402
+from bench_engine import workload  # noqa: E402
+from provenance import card  # noqa: E402
+from provenance import write_json as _write  # noqa: E402
 
 from mjxevo.brain import cpg_network  # noqa: E402
 from mjxevo.config import PHYSICS_PRESETS, fast_physics, semantics  # noqa: E402

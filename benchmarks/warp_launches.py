@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_engine import _write  # noqa: E402
 from provenance import provenance  # noqa: E402
+from provenance import write_json as _write  # noqa: E402
 
 
 def main() -> None:
