@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_engine import workload  # noqa: E402
-from provenance import card  # noqa: E402
+from provenance import card, warp_version  # noqa: E402
 from provenance import write_json as _write  # noqa: E402
 
 from mjxevo.brain import cpg_network  # noqa: E402
@@ -169,7 +169,7 @@ def main() -> None:
     library = TemplateLibrary.build(a.max_hinges, a.slack)
     ti = a.templates if a.templates is not None else library.index_of(body)
     tpl = library.templates[ti]
-    result = {"command": " ".join(sys.argv), "card": card(), "jax": jax.__version__, "mujoco": mujoco.__version__,
+    result = {"command": " ".join(sys.argv), "card": card(), "jax": jax.__version__, "mujoco": mujoco.__version__, "warp": warp_version(),
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "impl": a.impl,
               "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE"), "task": a.task, "physics": a.physics, "duration": a.duration,
               "template": ti, "template_hinges": tpl.num_hinges, "template_geoms": tpl.num_geoms, "body_hinges": body.num_hinges, "rows": []}
