@@ -86,6 +86,7 @@ def main() -> None:
                        "fitness_mean": float(np.mean(res.fitness[0])), "fitness_head": [float(x) for x in res.fitness[0][:8]],
                        "dropped": eng.stats.dropped, "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
                        "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE", "WARP") if impl == "warp" else None,
+                       "warp_tick_runs": os.environ.get("MJXEVO_WARP_TICK_RUNS", "1") != "0" if impl == "warp" else None,
                        # CUDA graphs Warp captured during the timed call (0 once every call's graph is cached)
                        "warp_graph_captures": captures["n"] - n_captures if captures and impl == "warp" else None}
                 result["rows"].append(row)

@@ -331,6 +331,21 @@ def test_advance_steps_exactly_n_times_with_known_trip_counts():
     assert prims.count("scan") == 2 and "while" not in prims  # fixed-length loops only, none bounded by n
 
 
+@pytest.mark.parametrize("duration,dt", [(30.0, 0.004), (60.0, 0.001), (1.0, 0.03), (0.2, 0.004)])
+def test_tick_runs_partition_the_ticks(duration, dt):
+    # rollout.tick_runs: contiguous runs that cover every tick in order, each of one step count,
+    # neighbours of different counts (so as few scans as the schedule allows).
+    from mjxevo.sim.rollout import segments, tick_runs
+    from mjxevo.sim.timing import episode_schedule
+
+    seg = segments(episode_schedule(duration, dt))
+    runs = tick_runs(seg)
+    ticks = seg[:-1]
+    assert [n for a, b, n in runs for _ in range(a, b)] == ticks.tolist()
+    assert all(b1 == a2 and n1 != n2 for (_, b1, n1), (a2, _, n2) in zip(runs, runs[1:]))
+    assert (runs[0][0] if runs else 0) == 0 and (runs[-1][1] if runs else 0) == len(ticks)
+
+
 def test_external_stream_stays_registered_until_its_last_wrapper_goes():
     # warp-lang 1.18: every wp.Stream(cuda_stream=h) registers h natively and its __del__ erases
     # it, so an old wrapper collected after a new one registered h broke graph capture on an H200

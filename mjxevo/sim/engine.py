@@ -469,7 +469,8 @@ class Engine:
         schedule = episode_schedule(duration, self.physics.timestep)
         return make_rollout(self._mjx_model(ti), schedule, task, self.semantics, self.library.templates[ti].num_hinges,
                             sequential=_sequential() and self.impl == "jax",
-                            steps_per_call=self.warp_steps_per_call if self.impl == "warp" else 1)
+                            steps_per_call=self.warp_steps_per_call if self.impl == "warp" else 1,
+                            by_tick_runs=self.impl == "warp" and os.environ.get("MJXEVO_WARP_TICK_RUNS", "1") != "0")
 
     def _warp_contacts(self) -> int:
         """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""

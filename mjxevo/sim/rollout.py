@@ -58,6 +58,14 @@ def segments(schedule: Schedule) -> np.ndarray:
     return np.diff(s).astype(np.int32)
 
 
+def tick_runs(seg: np.ndarray) -> list[tuple[int, int, int]]:
+    """(start, stop, steps) of each maximal run of consecutive ticks with equal step counts, for the
+    ticks of `segments` (all but its last entry)."""
+    ticks = np.asarray(seg[:-1])
+    edges = [0, *(np.flatnonzero(np.diff(ticks)) + 1).tolist(), len(ticks)]
+    return [(a, b, int(ticks[a])) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
 def advance(step, state, n, lo: int, hi: int, step_many=None, per_call: int = 1):
     """Apply `step` n times, lo <= n <= hi, with known trip counts only.
 
@@ -114,6 +122,7 @@ def make_rollout(
     num_hinges: int,
     sequential: bool = False,
     steps_per_call: int = 1,
+    by_tick_runs: bool = False,
 ):
     """A function (EpisodeBatch, data0) -> (fitness (E,), samples (E, S, 7), dropped (E,)), to be
     jitted. `data0` is the initial (unbatched) mjx.Data: `mjx.make_data(template)` when None, which
@@ -123,11 +132,16 @@ def make_rollout(
     whose physics dropped contacts or constraint rows (MuJoCo Warp's overflow bits; always False on
     JAX); their fitness is -inf, like a non-finite episode's. `steps_per_call` > 1 (MuJoCo Warp only)
     runs up to that many of a tick's physics steps in one FFI call (`warp_steps`); results are the
-    same, the host does one callback per call instead of one per step."""
+    same, the host does one callback per call instead of one per step. `by_tick_runs` scans each run of
+    ticks with equal step counts on its own (`tick_runs`, a few runs an episode), so every tick steps
+    exactly its count; otherwise one scan computes the longest tick's count every tick and discards the
+    extra steps (a select over all of Data each). The same steps either way: for MuJoCo Warp, whose
+    step is one small FFI call to trace; MJX-JAX would trace the whole step once per run."""
     check_task(task)
     seg_np = segments(schedule)
     seg = jnp.asarray(seg_np)
     lo, hi = (int(seg_np[:-1].min()), int(seg_np[:-1].max())) if seg_np.shape[0] > 1 else (0, 0)
+    runs = tick_runs(seg_np)
     navigation = task == "navigation"
     output = semantics.cpg_output
     H = num_hinges
@@ -144,7 +158,7 @@ def make_rollout(
 
         go = functools.partial(advance, step, step_many=many if warp else None, per_call=steps_per_call)
 
-        def tick(carry, inp):
+        def tick(carry, inp, lo=lo, hi=hi):
             d, s, last_xy, target, is_left, is_right = carry
             n, first = inp
             d = go(d, n, lo, hi)
@@ -165,7 +179,14 @@ def make_rollout(
         no = jnp.zeros(H, bool)
         carry = (d, cpg_state, d.qpos[:2], jnp.int32(0), no, no)
         firsts = jnp.arange(seg.shape[0] - 1) == 0
-        carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
+        if by_tick_runs and runs:
+            parts = []
+            for a, b, n in runs:
+                carry, part = jax.lax.scan(functools.partial(tick, lo=n, hi=n), carry, (seg[a:b], firsts[a:b]))
+                parts.append(part)
+            samples = jnp.concatenate(parts, axis=0)
+        else:
+            carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
         last = int(seg_np[-1])
         d = go(carry[0], last, last, last)
         samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
