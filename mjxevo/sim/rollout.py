@@ -58,12 +58,28 @@ def segments(schedule: Schedule) -> np.ndarray:
     return np.diff(s).astype(np.int32)
 
 
+# A timestep that does not divide the 0.2-s tick (3 ms: 66-67 steps) makes nearly every tick a run of
+# its own; past this many runs the one-scan plan keeps the program small.
+MAX_TICK_RUNS = 32
+
+
 def tick_runs(seg: np.ndarray) -> list[tuple[int, int, int]]:
     """(start, stop, steps) of each maximal run of consecutive ticks with equal step counts, for the
     ticks of `segments` (all but its last entry)."""
     ticks = np.asarray(seg[:-1])
     edges = [0, *(np.flatnonzero(np.diff(ticks)) + 1).tolist(), len(ticks)]
     return [(a, b, int(ticks[a])) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def scan_plan(seg: np.ndarray, by_tick_runs: bool) -> list[tuple[int, int, int, int]]:
+    """The tick scans of an episode, (start, stop, lo, hi) each: ticks start..stop-1 step lo to hi
+    times (`advance`). One scan over every tick at the shortest and longest tick's counts, or with
+    `by_tick_runs` one per run of equal ticks (`tick_runs`, at most MAX_TICK_RUNS), lo = hi."""
+    ticks = np.asarray(seg[:-1])
+    runs = tick_runs(seg)
+    if by_tick_runs and 0 < len(runs) <= MAX_TICK_RUNS:
+        return [(a, b, n, n) for a, b, n in runs]
+    return [(0, len(ticks), int(ticks.min()), int(ticks.max())) if len(ticks) else (0, 0, 0, 0)]
 
 
 def advance(step, state, n, lo: int, hi: int, step_many=None, per_call: int = 1):
@@ -133,15 +149,15 @@ def make_rollout(
     JAX); their fitness is -inf, like a non-finite episode's. `steps_per_call` > 1 (MuJoCo Warp only)
     runs up to that many of a tick's physics steps in one FFI call (`warp_steps`); results are the
     same, the host does one callback per call instead of one per step. `by_tick_runs` scans each run of
-    ticks with equal step counts on its own (`tick_runs`, a few runs an episode), so every tick steps
-    exactly its count; otherwise one scan computes the longest tick's count every tick and discards the
-    extra steps (a select over all of Data each). The same steps either way: for MuJoCo Warp, whose
-    step is one small FFI call to trace; MJX-JAX would trace the whole step once per run."""
+    ticks with equal step counts on its own (`scan_plan`; 5 runs in a 30-s episode at 4 ms), so every
+    tick steps exactly its count; otherwise one scan computes the longest tick's count every tick and
+    discards the extra steps (a select over all of Data each). The same steps either way: meant for
+    MuJoCo Warp, whose step is one small FFI call to trace; MJX-JAX would trace its whole step once
+    per run."""
     check_task(task)
     seg_np = segments(schedule)
     seg = jnp.asarray(seg_np)
-    lo, hi = (int(seg_np[:-1].min()), int(seg_np[:-1].max())) if seg_np.shape[0] > 1 else (0, 0)
-    runs = tick_runs(seg_np)
+    plan = scan_plan(seg_np, by_tick_runs)
     navigation = task == "navigation"
     output = semantics.cpg_output
     H = num_hinges
@@ -158,7 +174,7 @@ def make_rollout(
 
         go = functools.partial(advance, step, step_many=many if warp else None, per_call=steps_per_call)
 
-        def tick(carry, inp, lo=lo, hi=hi):
+        def tick(carry, inp, lo: int, hi: int):
             d, s, last_xy, target, is_left, is_right = carry
             n, first = inp
             d = go(d, n, lo, hi)
@@ -179,14 +195,11 @@ def make_rollout(
         no = jnp.zeros(H, bool)
         carry = (d, cpg_state, d.qpos[:2], jnp.int32(0), no, no)
         firsts = jnp.arange(seg.shape[0] - 1) == 0
-        if by_tick_runs and runs:
-            parts = []
-            for a, b, n in runs:
-                carry, part = jax.lax.scan(functools.partial(tick, lo=n, hi=n), carry, (seg[a:b], firsts[a:b]))
-                parts.append(part)
-            samples = jnp.concatenate(parts, axis=0)
-        else:
-            carry, samples = jax.lax.scan(tick, carry, (seg[:-1], firsts))
+        parts = []
+        for a, b, lo, hi in plan:
+            carry, part = jax.lax.scan(functools.partial(tick, lo=lo, hi=hi), carry, (seg[a:b], firsts[a:b]))
+            parts.append(part)
+        samples = parts[0] if len(parts) == 1 else jnp.concatenate(parts, axis=0)
         last = int(seg_np[-1])
         d = go(carry[0], last, last, last)
         samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
