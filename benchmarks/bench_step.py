@@ -27,6 +27,8 @@ from provenance import write_json as _write  # noqa: E402
 
 from mjxevo.brain import cpg_network  # noqa: E402
 from mjxevo.config import PHYSICS_PRESETS, fast_physics, semantics  # noqa: E402
+from mjxevo.sim.rollout import scan_plan, segments  # noqa: E402
+from mjxevo.sim.timing import episode_schedule  # noqa: E402
 
 
 def main() -> None:
@@ -86,7 +88,10 @@ def main() -> None:
                        "fitness_mean": float(np.mean(res.fitness[0])), "fitness_head": [float(x) for x in res.fitness[0][:8]],
                        "dropped": eng.stats.dropped, "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
                        "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE", "WARP") if impl == "warp" else None,
-                       "warp_tick_runs": os.environ.get("MJXEVO_WARP_TICK_RUNS", "1") != "0" if impl == "warp" else None,
+                       "warp_tick_runs": eng.warp_tick_runs if impl == "warp" else None,
+                       # the episode's tick scans (rollout.scan_plan: 1 also where the runs would exceed MAX_TICK_RUNS)
+                       "warp_tick_scans": len(scan_plan(segments(episode_schedule(a.duration, physics.timestep)), eng.warp_tick_runs))
+                       if impl == "warp" else None,
                        # CUDA graphs Warp captured during the timed call (0 once every call's graph is cached)
                        "warp_graph_captures": captures["n"] - n_captures if captures and impl == "warp" else None}
                 result["rows"].append(row)

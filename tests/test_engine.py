@@ -341,6 +341,7 @@ def test_tick_runs_partition_the_ticks(duration, dt):
     seg = segments(episode_schedule(duration, dt))
     runs = tick_runs(seg)
     ticks = seg[:-1]
+    assert all(b > a for a, b, _ in runs)
     assert [n for a, b, n in runs for _ in range(a, b)] == ticks.tolist()
     assert all(b1 == a2 and n1 != n2 for (_, b1, n1), (a2, _, n2) in zip(runs, runs[1:]))
     assert (runs[0][0] if runs else 0) == 0 and (runs[-1][1] if runs else 0) == len(ticks)
@@ -357,6 +358,9 @@ def test_scan_plan_uses_tick_runs_unless_there_are_too_many():
     assert scan_plan(ragged, True) == scan_plan(ragged, False) == [(0, 299, 66, 67)]
     assert len(scan_plan(segments(episode_schedule(60.0, 0.001)), True)) == 11 <= MAX_TICK_RUNS
     assert scan_plan(segments(episode_schedule(0.2, 0.004)), True) == [(0, 0, 0, 0)]  # no tick inside the episode
+    for runs in (MAX_TICK_RUNS, MAX_TICK_RUNS + 1):  # the limit itself: ticks alternating 5, 6, 5, ...
+        seg = np.array([5 + i % 2 for i in range(runs)] + [5])
+        assert len(scan_plan(seg, True)) == (runs if runs <= MAX_TICK_RUNS else 1)
 
 
 def test_external_stream_stays_registered_until_its_last_wrapper_goes():

@@ -15,7 +15,9 @@ from test_engine import ACCURATE, SEM, assert_matches_cpu_runner, flat_chain  # 
 
 from mjxevo.brain import cpg_network  # noqa: E402
 from mjxevo.config import fast_physics  # noqa: E402
+from mjxevo.sim import rollout  # noqa: E402
 from mjxevo.sim.engine import Engine  # noqa: E402
+from mjxevo.sim.rollout import scan_plan as plan_ticks  # noqa: E402
 from mjxevo.sim.rollout import segments, tick_runs  # noqa: E402
 from mjxevo.sim.templates import TemplateLibrary  # noqa: E402
 from mjxevo.sim.timing import episode_schedule  # noqa: E402
@@ -125,11 +127,14 @@ def test_ticks_by_runs_give_the_same_episodes(golden, tmp_path, monkeypatch):
     p = np.random.default_rng(6).normal(size=(2, cpg_network(golden).num_params))
     phys = dataclasses.replace(fast_physics("rotation"), timestep=0.03)  # ticks of 7, 6 and 7 steps
     assert len({n for _, _, n in tick_runs(segments(episode_schedule(1.0, 0.03)))}) == 2
+    plans = []  # the scans each traced rollout used: the flag must reach make_rollout
+    monkeypatch.setattr(rollout, "scan_plan", lambda *a: plans.append(plan_ticks(*a)) or plans[-1])
     out = {}
     for flag in ("0", "1"):
         monkeypatch.setenv("MJXEVO_WARP_TICK_RUNS", flag)
         eng = Engine(physics=phys, semantics=SEM, library=TemplateLibrary.build(), buckets=(2,), cache_dir=tmp_path, impl="warp")
         out[flag] = eng.evaluate([golden], [p], "navigation", duration=1.0)
+    assert [len(x) for x in plans] == [1, 3]
     assert np.ptp(out["1"].samples[0][0][:, 0]) > 1e-4  # the robot did move
     np.testing.assert_array_equal(out["1"].fitness[0], out["0"].fitness[0])
     np.testing.assert_array_equal(out["1"].samples[0], out["0"].samples[0])

@@ -308,6 +308,8 @@ class Engine:
         if warp_steps_per_call < 1:
             raise ValueError(f"warp_steps_per_call must be >= 1, got {warp_steps_per_call}")
         self.warp_steps_per_call = warp_steps_per_call
+        # Warp rollouts scan each run of equal ticks on its own (rollout.scan_plan); 0 = benchmarking knob
+        self.warp_tick_runs = impl == "warp" and os.environ.get("MJXEVO_WARP_TICK_RUNS", "1") != "0"
         cache = None if cache_dir is False else default_cache_dir() if cache_dir in (None, True) else Path(cache_dir)
         if impl == "warp":
             _setup_warp(cache)
@@ -470,7 +472,7 @@ class Engine:
         return make_rollout(self._mjx_model(ti), schedule, task, self.semantics, self.library.templates[ti].num_hinges,
                             sequential=_sequential() and self.impl == "jax",
                             steps_per_call=self.warp_steps_per_call if self.impl == "warp" else 1,
-                            by_tick_runs=self.impl == "warp" and os.environ.get("MJXEVO_WARP_TICK_RUNS", "1") != "0")
+                            by_tick_runs=self.warp_tick_runs)
 
     def _warp_contacts(self) -> int:
         """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""

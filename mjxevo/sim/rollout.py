@@ -1,4 +1,4 @@
-"""The jitted episode: a `lax.scan` over 5 Hz ticks, each a loop of MJX physics steps (SPEC §1.7).
+"""The jitted episode: `lax.scan`s over 5 Hz ticks, each a loop of MJX physics steps (SPEC §1.7).
 
 Per tick: physics steps up to the tick, then control (CPG map, targets, steering for navigation),
 then the sample. The tick pattern comes from `timing.episode_schedule`, the same float64 schedule the
@@ -58,8 +58,8 @@ def segments(schedule: Schedule) -> np.ndarray:
     return np.diff(s).astype(np.int32)
 
 
-# A timestep that does not divide the 0.2-s tick (3 ms: 66-67 steps) makes nearly every tick a run of
-# its own; past this many runs the one-scan plan keeps the program small.
+# A timestep that does not divide the 0.2-s tick (3 ms: 66-67 steps) makes runs of one or two ticks
+# (199 in a 60-s episode); past this many runs the one-scan plan keeps the program small.
 MAX_TICK_RUNS = 32
 
 
@@ -86,8 +86,8 @@ def advance(step, state, n, lo: int, hi: int, step_many=None, per_call: int = 1)
     """Apply `step` n times, lo <= n <= hi, with known trip counts only.
 
     A loop with a traced bound becomes a while loop that, on a GPU, copies its predicate to the host
-    every step. Ticks differ by a step or two (float64 schedule), so the last `hi - lo` steps are always
-    computed and kept only where the tick has them. `step_many(k)`, when given, is `step` k times in
+    every step. Ticks differ by a step or two (float64 schedule), so where lo < hi the last `hi - lo`
+    steps are always computed and kept only where the tick has them (`scan_plan`). `step_many(k)`, when given, is `step` k times in
     one call (`warp_steps.steps`): the first `lo` steps go in calls of `per_call` (the rest in one).
     """
     if step_many is None or per_call <= 1:
@@ -150,10 +150,10 @@ def make_rollout(
     runs up to that many of a tick's physics steps in one FFI call (`warp_steps`); results are the
     same, the host does one callback per call instead of one per step. `by_tick_runs` scans each run of
     ticks with equal step counts on its own (`scan_plan`; 5 runs in a 30-s episode at 4 ms), so every
-    tick steps exactly its count; otherwise one scan computes the longest tick's count every tick and
-    discards the extra steps (a select over all of Data each). The same steps either way: meant for
-    MuJoCo Warp, whose step is one small FFI call to trace; MJX-JAX would trace its whole step once
-    per run."""
+    tick steps exactly its count; otherwise, and past MAX_TICK_RUNS runs, one scan computes the longest
+    tick's count every tick and discards the extra steps (a select over all of Data each). The same
+    steps either way: meant for MuJoCo Warp, whose step is one small FFI call to trace; MJX-JAX would
+    trace its whole step once per run."""
     check_task(task)
     seg_np = segments(schedule)
     seg = jnp.asarray(seg_np)
