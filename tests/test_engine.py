@@ -354,7 +354,7 @@ def test_scan_plan_uses_tick_runs_unless_there_are_too_many():
     seg = segments(episode_schedule(30.0, 0.004))
     assert scan_plan(seg, False) == [(0, 149, 49, 51)]
     assert scan_plan(seg, True) == [(0, 20, 50, 50), (20, 21, 51, 51), (21, 99, 50, 50), (99, 100, 49, 49), (100, 149, 50, 50)]
-    ragged = segments(episode_schedule(60.0, 0.003))  # 66-67 steps a tick: a run nearly every tick
+    ragged = segments(episode_schedule(60.0, 0.003))  # 66-67 steps a tick: runs of one or two ticks
     assert scan_plan(ragged, True) == scan_plan(ragged, False) == [(0, 299, 66, 67)]
     assert len(scan_plan(segments(episode_schedule(60.0, 0.001)), True)) == 11 <= MAX_TICK_RUNS
     assert scan_plan(segments(episode_schedule(0.2, 0.004)), True) == [(0, 0, 0, 0)]  # no tick inside the episode

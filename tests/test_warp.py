@@ -125,7 +125,7 @@ def test_ticks_by_runs_give_the_same_episodes(golden, tmp_path, monkeypatch):
     """MuJoCo Warp scans each run of equal-length ticks on its own (rollout.tick_runs): bitwise the same
     episodes as one scan that steps every tick to the longest and discards the extra steps."""
     p = np.random.default_rng(6).normal(size=(2, cpg_network(golden).num_params))
-    phys = dataclasses.replace(fast_physics("rotation"), timestep=0.03)  # ticks of 7, 6 and 7 steps
+    phys = dataclasses.replace(fast_physics("rotation"), timestep=0.03)  # ticks of 7, 7, 6 and 7 steps
     assert len({n for _, _, n in tick_runs(segments(episode_schedule(1.0, 0.03)))}) == 2
     plans = []  # the scans each traced rollout used: the flag must reach make_rollout
     monkeypatch.setattr(rollout, "scan_plan", lambda *a: plans.append(plan_ticks(*a)) or plans[-1])

@@ -87,8 +87,9 @@ def advance(step, state, n, lo: int, hi: int, step_many=None, per_call: int = 1)
 
     A loop with a traced bound becomes a while loop that, on a GPU, copies its predicate to the host
     every step. Ticks differ by a step or two (float64 schedule), so where lo < hi the last `hi - lo`
-    steps are always computed and kept only where the tick has them (`scan_plan`). `step_many(k)`, when given, is `step` k times in
-    one call (`warp_steps.steps`): the first `lo` steps go in calls of `per_call` (the rest in one).
+    steps are always computed and kept only where the tick has them (`scan_plan`). `step_many(k)`,
+    when given, is `step` k times in one call (`warp_steps.steps`): the first `lo` steps go in calls
+    of `per_call` (the rest in one).
     """
     if step_many is None or per_call <= 1:
         state = jax.lax.fori_loop(0, lo, lambda _, x: step(x), state)
