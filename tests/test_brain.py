@@ -187,3 +187,47 @@ def test_operators_are_deterministic_and_have_the_right_statistics():
     assert 0.77 < delta.size / B.GENOTYPE_LENGTH < 0.83
     assert abs(delta.std() - 0.5) < 0.03
     assert np.array_equal(g1, B.random_genotype(np.random.default_rng(0)))  # parent untouched
+
+
+def _pair(w):
+    return np.array([[0.0, w], [-w, 0.0]])
+
+
+@pytest.mark.parametrize("w", [5.0, 17.0, 25.0, 60.0])
+def test_rollout_cpg_map_has_float64_range(w):
+    """SPEC §3.6: the engines' float32 CPG map (rollout.cpg_advance) follows the CPU runner's float64 map
+    for 300 ticks (a navigation episode): outputs to float32 rounding while float64 is finite, and ±inf
+    and NaN (0·inf, from the uncoupled stable pair too) on the same ticks once it overflows (|ω| = 25:
+    tick 232; 60: tick 106). A float32 state overflows far earlier (17: tick 76), which the map must not."""
+    import jax
+    import jax.numpy as jnp
+
+    from mjxevo.sim.rollout import cpg_advance, cpg_split, cpg_value
+
+    M = np.zeros((4, 4))
+    M[np.ix_([0, 2], [0, 2])] = rk4_map(_pair(w))  # x0, y0: the fast oscillator
+    M[np.ix_([1, 3], [1, 3])] = rk4_map(_pair(1.3))  # x1, y1: a stable one, 0 past the first
+    Mp = np.zeros((6, 6))
+    Mp[:4, :4] = M  # 2 padding entries, as the engine's batch has
+    live = jnp.arange(6) < 4
+    step = jax.jit(lambda m, e: cpg_advance(jnp.asarray(Mp, jnp.float32), m, e, live))
+    m, e = cpg_split(jnp.asarray(np.r_[np.full(4, math.pi / 4), 0, 0], jnp.float32))
+    s64 = np.full(4, math.pi / 4)
+    s32 = s64.astype(np.float32)
+    f32_overflow = None
+    with np.errstate(all="ignore"):
+        for tick in range(1, 301):
+            m, e = step(m, e)
+            s64 = M @ s64
+            s32 = M.astype(np.float32) @ s32
+            if f32_overflow is None and not np.all(np.isfinite(s32)):
+                f32_overflow = tick
+            got = np.asarray(cpg_value(m, e))
+            assert np.all(got[4:] == 0)
+            out, ref = cpg_output(got[:4], "clip"), cpg_output(s64, "clip")
+            np.testing.assert_array_equal(np.isnan(out), np.isnan(ref), err_msg=f"tick {tick}")
+            ok = ~np.isnan(ref)
+            np.testing.assert_allclose(out[ok], ref[ok], atol=2e-5, err_msg=f"tick {tick}")
+    if w > 14.2:  # the RK4 map grows: a plain float32 state overflows, float64 lasts
+        assert f32_overflow is not None and f32_overflow < 240
+    assert np.isnan(ref).any() == (w >= 25)

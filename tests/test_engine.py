@@ -284,16 +284,35 @@ def test_engine_matches_cpu_runner_schedule_and_fitness(engine, golden):
                          for key, t in texts.items())
 
 
-def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden):
+def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden, monkeypatch):
     p = np.random.default_rng(2).normal(size=(3, cpg_network(golden).num_params))
     clean = engine.evaluate([golden], [p], "rotation", duration=1.0)
-    bad = p.copy()
-    bad[1, 0] = np.nan
+    make = engine._batch
+
+    def poisoned(*args):  # episode 1 starts from a NaN pose: its physics is NaN throughout
+        b = make(*args)
+        return dataclasses.replace(b, fields={**b.fields, "qpos0": b.fields["qpos0"].at[1, 2].set(jnp.nan)})
+
+    monkeypatch.setattr(engine, "_batch", poisoned)
     before = engine.stats.nonfinite
-    res = engine.evaluate([golden], [bad], "rotation", duration=1.0)
+    res = engine.evaluate([golden], [p], "rotation", duration=1.0)
     assert res.fitness[0][1] == -np.inf
     assert engine.stats.nonfinite == before + 1
     np.testing.assert_array_equal(res.fitness[0][[0, 2]], clean.fitness[0][[0, 2]])
+
+
+def test_cpg_keeps_float64_range_and_nan_targets_zero_the_controls(engine, golden):
+    """SPEC §3.6: an RK4 map with |ω| > 14.1 rad/s grows every tick, and the CPU runner's float64 state
+    saturates the outputs where a float32 one overflows within a second (ω = 1000: 5 ticks), which
+    made the episode NaN. A NaN parameter makes NaN targets, and C MuJoCo then zeroes every control
+    (mj_fwdActuation); so must the engine. Both episodes: finite, and the CPU runner's."""
+    p = np.array([[1000.0, -0.5, 2.0, 0.3], [np.nan, -0.5, 2.0, 0.3]])
+    res = engine.evaluate([golden], [p], "rotation", duration=1.0)
+    for j in range(2):
+        ep = run_episode(golden, p[j], "rotation", SEM, engine.physics, duration=1.0)
+        assert np.isfinite(ep.fitness) and np.isfinite(res.fitness[0][j])
+        np.testing.assert_allclose(res.samples[0][j][:, :3], ep.positions, atol=5e-3)
+        assert abs(res.fitness[0][j] - ep.fitness) < 0.02
 
 
 def test_engine_rejects_bad_input(engine, golden):

@@ -50,6 +50,49 @@ jax.tree_util.register_dataclass(
 )
 
 
+# The CPG map in float64's range (SPEC §3.6). An RK4 map with |ω| > 14.1 rad/s grows every tick: in
+# the CPU runner's float64 its state lasts ~1,000 binary orders and the outputs saturate, while a float32
+# state overflows after ~128, and 0·inf then turns the targets to NaN. So the rollout holds each state
+# entry as float32 mantissa × 2**int32 exponent, which the map scales exactly (by powers of two), and
+# overflows to ±inf where float64 would.
+F64_MAX_EXP = 1024  # float64 overflows at 2**1024
+BAD_CTRL = 1e10  # mjMAXVAL: C MuJoCo's bound on a control (mju_isBad)
+_CPG_MIN_SHIFT = -120  # terms this far below a row's largest state entry are below float32 rounding anyway
+
+
+def cpg_split(state: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A CPG state as (mantissa in [0.5, 1) or 0, exponent), elementwise."""
+    return jnp.frexp(state)
+
+
+def cpg_advance(matrix: jax.Array, mant: jax.Array, expo: jax.Array, live: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """One tick of s <- matrix @ s on a split state, with float64's overflow (inf, then 0·inf = NaN).
+
+    `live` masks the state entries that exist: padding stays 0, as if absent, once a real entry is
+    inf or NaN."""
+    terms = mant != 0
+    used = (matrix != 0) & terms[None, :]
+    top = jnp.max(jnp.where(used, expo[None, :], jnp.iinfo(expo.dtype).min), axis=1)
+    top = jnp.where(jnp.any(used, axis=1), top, 0)  # a row of zeros stays 0
+    shift = jnp.clip(expo[None, :] - top[:, None], _CPG_MIN_SHIFT, 0)
+    prod = matrix * mant[None, :]  # each product's own range, as float64 would overflow it
+    pm, pe = jnp.frexp(prod)
+    prod = jnp.where(jnp.isfinite(prod) & (pe + expo[None, :] > F64_MAX_EXP), jnp.copysign(jnp.inf, prod), prod)
+    terms = jnp.ldexp(prod, shift)
+    row = terms[:, 0]
+    for j in range(1, terms.shape[1]):  # in column order: a reduce's order varied between programs
+        row = row + terms[:, j]
+    mant, k = jnp.frexp(row)
+    expo = jnp.where(jnp.isfinite(mant), top + k, 0)
+    mant = jnp.where(jnp.isfinite(mant) & (expo > F64_MAX_EXP), jnp.copysign(jnp.inf, mant), mant)
+    return jnp.where(live, mant, 0), jnp.where(live, expo, 0)
+
+
+def cpg_value(mant: jax.Array, expo: jax.Array) -> jax.Array:
+    """The state entries in the working float type: past its range, ±inf (outputs saturate) or 0."""
+    return jnp.ldexp(mant, expo)
+
+
 def segments(schedule: Schedule) -> np.ndarray:
     """Physics steps before each tick (control + sample) and, last, before the final sample."""
     s = schedule.sample_steps
@@ -176,12 +219,12 @@ def make_rollout(
         go = functools.partial(advance, step, step_many=many if warp else None, per_call=steps_per_call)
 
         def tick(carry, inp, lo: int, hi: int):
-            d, s, last_xy, target, is_left, is_right = carry
+            d, (mant, expo), last_xy, target, is_left, is_right = carry
             n, first = inp
             d = go(d, n, lo, hi)
-            s = cpg_matrix @ s
-            x = s[:H]
-            targets = cpg_output(x, output, xp=jnp) * dof_mask
+            mant, expo = cpg_advance(cpg_matrix, mant, expo, live)
+            x = cpg_value(mant[:H], expo[:H])
+            targets = jnp.where(dof_mask, cpg_output(x, output, xp=jnp), 0.0)
             if navigation:
                 new_left, new_right = tasks.classify_sides(d.xanchor[dof_joint, 0], xp=jnp)
                 is_left = jnp.where(first, new_left & dof_mask, is_left)
@@ -189,12 +232,15 @@ def make_rollout(
                 target = tasks.advance_target(target, last_xy, tasks.STEERING_REACHED, xp=jnp)  # both profiles
                 targets = tasks.steer(targets, target, last_xy, is_left, is_right, xp=jnp)
             ctrl = jnp.zeros(template.nu, d.ctrl.dtype).at[dof_actuator].set(targets, mode="drop")
-            d = d.replace(ctrl=ctrl)
+            # C MuJoCo's rule (mj_fwdActuation): any NaN or |ctrl| > 1e10 zeroes every control
+            bad = jnp.any(jnp.isnan(ctrl) | (jnp.abs(ctrl) > BAD_CTRL))
+            d = d.replace(ctrl=jnp.where(bad, 0.0, ctrl))
             sample = d.qpos[:7]
-            return (d, s, sample[:2], target, is_left, is_right), sample
+            return (d, (mant, expo), sample[:2], target, is_left, is_right), sample
 
         no = jnp.zeros(H, bool)
-        carry = (d, cpg_state, d.qpos[:2], jnp.int32(0), no, no)
+        live = jnp.concatenate([dof_mask, dof_mask])
+        carry = (d, cpg_split(cpg_state), d.qpos[:2], jnp.int32(0), no, no)
         firsts = jnp.arange(seg.shape[0] - 1) == 0
         parts = []
         for a, b, lo, hi in plan:
