@@ -301,6 +301,24 @@ def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden, monkeypatch)
     np.testing.assert_array_equal(res.fitness[0][[0, 2]], clean.fitness[0][[0, 2]])
 
 
+def test_huge_state_is_bad_as_c_mujoco_rules(golden):
+    """A float32 state can blow up and stay finite; the engine scores it -inf by C MuJoCo's rule (NaN
+    or |x| > 1e10 in qpos, qvel or qacc: the CPU runner's divergence), which it checks here."""
+    from mjxevo.sim.rollout import state_is_bad
+
+    m = mujoco.MjModel.from_xml_string(mjcf(golden, SEM, PHYS))
+    d = mujoco.MjData(m)
+    d.qpos[2] = 1e11
+    mujoco.mj_step(m, d)
+    assert d.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number == 1  # C: bad, reset
+    d0 = mjx.make_data(m)
+    assert not bool(state_is_bad(d0))
+    assert not bool(state_is_bad(d0.replace(qpos=d0.qpos.at[2].set(1e9), qvel=d0.qvel.at[0].set(-1e9))))
+    for field, value in [("qpos", 1e11), ("qvel", -2e10), ("qacc", 1e11), ("qvel", np.nan), ("qpos", np.inf)]:
+        bad = d0.replace(**{field: getattr(d0, field).at[1].set(value)})
+        assert bool(state_is_bad(bad)), (field, value)
+
+
 def test_cpg_keeps_float64_range_and_nan_targets_zero_the_controls(engine, golden):
     """SPEC §3.6: an RK4 map with |ω| > 14.1 rad/s grows every tick, and the CPU runner's float64 state
     saturates the outputs where a float32 one overflows within a second (ω = 1000: 5 ticks), which

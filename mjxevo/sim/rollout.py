@@ -57,6 +57,7 @@ jax.tree_util.register_dataclass(
 # overflows to ±inf where float64 would.
 F64_MAX_EXP = 1024  # float64 overflows at 2**1024
 BAD_CTRL = 1e10  # mjMAXVAL: C MuJoCo's bound on a control (mju_isBad)
+BAD_STATE = 1e10  # and on qpos, qvel, qacc: past it C MuJoCo warns and resets, and the CPU runner scores NaN
 _CPG_MIN_SHIFT = -120  # terms this far below a row's largest state entry are below float32 rounding anyway
 
 
@@ -91,6 +92,13 @@ def cpg_advance(matrix: jax.Array, mant: jax.Array, expo: jax.Array, live: jax.A
 def cpg_value(mant: jax.Array, expo: jax.Array) -> jax.Array:
     """The state entries in the working float type: past its range, ±inf (outputs saturate) or 0."""
     return jnp.ldexp(mant, expo)
+
+
+def state_is_bad(d: mjx.Data) -> jax.Array:
+    """C MuJoCo's divergence test (mj_checkPos, mj_checkVel, mj_checkAcc): any NaN or |x| > 1e10.
+
+    A float32 state can blow up and stay finite, which the fitness would score as a real episode."""
+    return jnp.any(jnp.stack([jnp.any(~(jnp.abs(x) <= BAD_STATE)) for x in (d.qpos, d.qvel, d.qacc)]))
 
 
 def segments(schedule: Schedule) -> np.ndarray:
@@ -219,9 +227,10 @@ def make_rollout(
         go = functools.partial(advance, step, step_many=many if warp else None, per_call=steps_per_call)
 
         def tick(carry, inp, lo: int, hi: int):
-            d, (mant, expo), last_xy, target, is_left, is_right = carry
+            d, (mant, expo), last_xy, target, is_left, is_right, bad = carry
             n, first = inp
             d = go(d, n, lo, hi)
+            bad = bad | state_is_bad(d)  # checked at ticks, where the CPU runner reads MuJoCo's warnings
             mant, expo = cpg_advance(cpg_matrix, mant, expo, live)
             x = cpg_value(mant[:H], expo[:H])
             targets = jnp.where(dof_mask, cpg_output(x, output, xp=jnp), 0.0)
@@ -236,11 +245,11 @@ def make_rollout(
             bad = jnp.any(jnp.isnan(ctrl) | (jnp.abs(ctrl) > BAD_CTRL))
             d = d.replace(ctrl=jnp.where(bad, 0.0, ctrl))
             sample = d.qpos[:7]
-            return (d, (mant, expo), sample[:2], target, is_left, is_right), sample
+            return (d, (mant, expo), sample[:2], target, is_left, is_right, bad), sample
 
         no = jnp.zeros(H, bool)
         live = jnp.concatenate([dof_mask, dof_mask])
-        carry = (d, cpg_split(cpg_state), d.qpos[:2], jnp.int32(0), no, no)
+        carry = (d, cpg_split(cpg_state), d.qpos[:2], jnp.int32(0), no, no, jnp.bool_(False))
         firsts = jnp.arange(seg.shape[0] - 1) == 0
         parts = []
         for a, b, lo, hi in plan:
@@ -252,7 +261,7 @@ def make_rollout(
         samples = jnp.concatenate([fields["qpos0"][None, :7], samples, d.qpos[None, :7]], axis=0)
         f = tasks.fitness(task, samples[:, :3], samples[:, 3:7], semantics, xp=jnp)
         dropped = (d._impl.overflow & WARP_DROPPED) != 0 if warp else jnp.bool_(False)
-        ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples)) & ~dropped
+        ok = jnp.isfinite(f) & jnp.all(jnp.isfinite(samples)) & ~dropped & ~carry[-1] & ~state_is_bad(d)
         return jnp.where(ok, f, -jnp.inf), samples, dropped
 
     def rollout(batch: EpisodeBatch, data0: mjx.Data | None = None) -> tuple[jax.Array, jax.Array, jax.Array]:
