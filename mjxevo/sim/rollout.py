@@ -242,8 +242,8 @@ def make_rollout(
                 targets = tasks.steer(targets, target, last_xy, is_left, is_right, xp=jnp)
             ctrl = jnp.zeros(template.nu, d.ctrl.dtype).at[dof_actuator].set(targets, mode="drop")
             # C MuJoCo's rule (mj_fwdActuation): any NaN or |ctrl| > 1e10 zeroes every control
-            bad = jnp.any(jnp.isnan(ctrl) | (jnp.abs(ctrl) > BAD_CTRL))
-            d = d.replace(ctrl=jnp.where(bad, 0.0, ctrl))
+            bad_ctrl = jnp.any(jnp.isnan(ctrl) | (jnp.abs(ctrl) > BAD_CTRL))
+            d = d.replace(ctrl=jnp.where(bad_ctrl, 0.0, ctrl))
             sample = d.qpos[:7]
             return (d, (mant, expo), sample[:2], target, is_left, is_right, bad), sample
 
