@@ -206,7 +206,7 @@ def test_rollout_cpg_map_has_float64_range(w):
 
     M = np.zeros((4, 4))
     M[np.ix_([0, 2], [0, 2])] = rk4_map(_pair(w))  # x0, y0: the fast oscillator
-    M[np.ix_([1, 3], [1, 3])] = rk4_map(_pair(1.3))  # x1, y1: a stable one, 0 past the first
+    M[np.ix_([1, 3], [1, 3])] = rk4_map(_pair(1.3))  # x1, y1: a slow one, |λ| = 1; NaN only through 0·inf
     Mp = np.zeros((6, 6))
     Mp[:4, :4] = M  # 2 padding entries, as the engine's batch has
     live = jnp.arange(6) < 4

@@ -301,9 +301,10 @@ def test_nonfinite_episode_is_minus_inf_and_counted(engine, golden, monkeypatch)
     np.testing.assert_array_equal(res.fitness[0][[0, 2]], clean.fitness[0][[0, 2]])
 
 
-def test_huge_state_is_bad_as_c_mujoco_rules(golden):
+def test_huge_state_is_bad_as_c_mujoco_rules(library, golden, monkeypatch):
     """A float32 state can blow up and stay finite; the engine scores it -inf by C MuJoCo's rule (NaN
     or |x| > 1e10 in qpos, qvel or qacc: the CPU runner's divergence), which it checks here."""
+    from mjxevo.sim import rollout
     from mjxevo.sim.rollout import state_is_bad
 
     m = mujoco.MjModel.from_xml_string(mjcf(golden, SEM, PHYS))
@@ -317,18 +318,35 @@ def test_huge_state_is_bad_as_c_mujoco_rules(golden):
     for field, value in [("qpos", 1e11), ("qvel", -2e10), ("qacc", 1e11), ("qvel", np.nan), ("qpos", np.inf)]:
         bad = d0.replace(**{field: getattr(d0, field).at[1].set(value)})
         assert bool(state_is_bad(bad)), (field, value)
+    # A finite state past 1e10 makes MJX's own physics NaN within a step, so the rollout's use of the
+    # rule is checked with a bound every state passes (the quaternion's w is 1): all episodes -inf.
+    monkeypatch.setattr(rollout, "BAD_STATE", 1e-3)
+    eng = Engine(physics=PHYS, semantics=SEM, library=library, buckets=(2,), cache_dir=False)
+    p = np.random.default_rng(4).normal(size=(2, cpg_network(golden).num_params))
+    res = eng.evaluate([golden], [p], "rotation", duration=0.6)
+    assert np.all(res.fitness[0] == -np.inf) and np.all(np.isfinite(res.samples[0]))
+    assert eng.stats.nonfinite == 2
 
 
 def test_cpg_keeps_float64_range_and_nan_targets_zero_the_controls(engine, golden):
-    """SPEC §3.6: an RK4 map with |ω| > 14.1 rad/s grows every tick, and the CPU runner's float64 state
-    saturates the outputs where a float32 one overflows within a second (ω = 1000: 5 ticks), which
-    made the episode NaN. A NaN parameter makes NaN targets, and C MuJoCo then zeroes every control
-    (mj_fwdActuation); so must the engine. Both episodes: finite, and the CPU runner's."""
-    p = np.array([[1000.0, -0.5, 2.0, 0.3], [np.nan, -0.5, 2.0, 0.3]])
+    """SPEC §3.6: an RK4 map with |ω| > 14.1 rad/s grows every tick. The CPU runner's float64 state
+    saturates the outputs where a float32 one overflows: at ω = 3e4, inf at the 3rd of a 1-s episode's
+    4 control ticks and NaN targets at the 4th, which made the episode NaN. A NaN parameter makes NaN
+    targets, and C MuJoCo then zeroes every control (mj_fwdActuation); so must the engine. Both
+    episodes: finite, and the CPU runner's."""
+    from mjxevo.brain.cpg import rk4_map, weight_matrix
+
+    p = np.array([[3e4, -0.5, 2.0, 0.3], [np.nan, -0.5, 2.0, 0.3]])
+    m32 = rk4_map(weight_matrix(cpg_network(golden), p[0])).astype(np.float32)
+    s = np.full(6, np.pi / 4, np.float32)
+    with np.errstate(all="ignore"):
+        for _ in range(4):
+            s = m32 @ s
+    assert np.isnan(s[:3]).any()  # the plain float32 map this test guards against
     res = engine.evaluate([golden], [p], "rotation", duration=1.0)
     for j in range(2):
         ep = run_episode(golden, p[j], "rotation", SEM, engine.physics, duration=1.0)
-        assert np.isfinite(ep.fitness) and np.isfinite(res.fitness[0][j])
+        assert np.isfinite(ep.fitness) and np.isfinite(res.fitness[0][j]), j
         np.testing.assert_allclose(res.samples[0][j][:, :3], ep.positions, atol=5e-3)
         assert abs(res.fitness[0][j] - ep.fitness) < 0.02
 

@@ -58,7 +58,10 @@ jax.tree_util.register_dataclass(
 F64_MAX_EXP = 1024  # float64 overflows at 2**1024
 BAD_CTRL = 1e10  # mjMAXVAL: C MuJoCo's bound on a control (mju_isBad)
 BAD_STATE = 1e10  # and on qpos, qvel, qacc: past it C MuJoCo warns and resets, and the CPU runner scores NaN
-_CPG_MIN_SHIFT = -120  # terms this far below a row's largest state entry are below float32 rounding anyway
+# A term from a state entry more than 2**120 below the row's largest is dropped: below float32
+# rounding unless the matrix entries differ by more than 2**96, and ldexp would make it subnormal,
+# which GPUs flush to zero.
+_CPG_MIN_SHIFT = -120
 
 
 def cpg_split(state: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -75,17 +78,19 @@ def cpg_advance(matrix: jax.Array, mant: jax.Array, expo: jax.Array, live: jax.A
     used = (matrix != 0) & terms[None, :]
     top = jnp.max(jnp.where(used, expo[None, :], jnp.iinfo(expo.dtype).min), axis=1)
     top = jnp.where(jnp.any(used, axis=1), top, 0)  # a row of zeros stays 0
-    shift = jnp.clip(expo[None, :] - top[:, None], _CPG_MIN_SHIFT, 0)
+    shift = expo[None, :] - top[:, None]
     prod = matrix * mant[None, :]  # each product's own range, as float64 would overflow it
     pm, pe = jnp.frexp(prod)
-    prod = jnp.where(jnp.isfinite(prod) & (pe + expo[None, :] > F64_MAX_EXP), jnp.copysign(jnp.inf, prod), prod)
-    terms = jnp.ldexp(prod, shift)
+    finite = jnp.isfinite(prod)
+    prod = jnp.where(finite & (pe + expo[None, :] > F64_MAX_EXP), jnp.copysign(jnp.inf, prod), prod)
+    terms = jnp.where(finite & (shift < _CPG_MIN_SHIFT), 0.0, jnp.ldexp(prod, jnp.clip(shift, _CPG_MIN_SHIFT, 0)))
     row = terms[:, 0]
     for j in range(1, terms.shape[1]):  # in column order: a reduce's order varied between programs
         row = row + terms[:, j]
     mant, k = jnp.frexp(row)
     expo = jnp.where(jnp.isfinite(mant), top + k, 0)
     mant = jnp.where(jnp.isfinite(mant) & (expo > F64_MAX_EXP), jnp.copysign(jnp.inf, mant), mant)
+    expo = jnp.where(jnp.isfinite(mant), expo, 0)  # inf and NaN carry no exponent
     return jnp.where(live, mant, 0), jnp.where(live, expo, 0)
 
 
