@@ -64,7 +64,7 @@ def main() -> None:
                      **{f"float32_overflow_by_tick_{t}": n32[t] / trials for t in n32},
                      **{f"float64_overflow_by_tick_{t}": n64[t] / trials for t in n64}})
         print(json.dumps(rows[-1]), flush=True)
-    write_json(a.out, {**provenance(), "command": " ".join(sys.argv), "bodies_with_hinges": len(nets),
+    write_json(a.out, {**provenance(), "bodies_with_hinges": len(nets),
                        "mean_hinges": float(np.mean([n.num_cpgs for n in nets])), "initial_state": "pi/4",
                        "max_mutations": a.max_mutations, "seed": a.seed, "rows": rows})
 

@@ -56,8 +56,8 @@ jax.tree_util.register_dataclass(
 # entry as float32 mantissa × 2**int32 exponent, which the map scales exactly (by powers of two), and
 # overflows to ±inf where float64 would.
 F64_MAX_EXP = 1024  # float64 overflows at 2**1024
-BAD_CTRL = 1e10  # mjMAXVAL: C MuJoCo's bound on a control (mju_isBad)
-BAD_STATE = 1e10  # and on qpos, qvel, qacc: past it C MuJoCo warns and resets, and the CPU runner scores NaN
+BAD_CTRL = mujoco.mjMAXVAL  # C MuJoCo's bound on a control (mju_isBad: 1e10)
+BAD_STATE = mujoco.mjMAXVAL  # and on qpos, qvel, qacc: past it C MuJoCo warns and resets, and the CPU runner scores NaN
 # A term from a state entry more than 2**120 below the row's largest is dropped: below float32
 # rounding unless the matrix entries differ by more than 2**96, and ldexp would make it subnormal,
 # which GPUs flush to zero.
@@ -74,13 +74,12 @@ def cpg_advance(matrix: jax.Array, mant: jax.Array, expo: jax.Array, live: jax.A
 
     `live` masks the state entries that exist: padding stays 0, as if absent, once a real entry is
     inf or NaN."""
-    terms = mant != 0
-    used = (matrix != 0) & terms[None, :]
+    used = (matrix != 0) & (mant != 0)[None, :]
     top = jnp.max(jnp.where(used, expo[None, :], jnp.iinfo(expo.dtype).min), axis=1)
     top = jnp.where(jnp.any(used, axis=1), top, 0)  # a row of zeros stays 0
     shift = expo[None, :] - top[:, None]
     prod = matrix * mant[None, :]  # each product's own range, as float64 would overflow it
-    pm, pe = jnp.frexp(prod)
+    _, pe = jnp.frexp(prod)
     finite = jnp.isfinite(prod)
     prod = jnp.where(finite & (pe + expo[None, :] > F64_MAX_EXP), jnp.copysign(jnp.inf, prod), prod)
     terms = jnp.where(finite & (shift < _CPG_MIN_SHIFT), 0.0, jnp.ldexp(prod, jnp.clip(shift, _CPG_MIN_SHIFT, 0)))
@@ -88,7 +87,7 @@ def cpg_advance(matrix: jax.Array, mant: jax.Array, expo: jax.Array, live: jax.A
     for j in range(1, terms.shape[1]):  # in column order: a reduce's order varied between programs
         row = row + terms[:, j]
     mant, k = jnp.frexp(row)
-    expo = jnp.where(jnp.isfinite(mant), top + k, 0)
+    expo = top + k
     mant = jnp.where(jnp.isfinite(mant) & (expo > F64_MAX_EXP), jnp.copysign(jnp.inf, mant), mant)
     expo = jnp.where(jnp.isfinite(mant), expo, 0)  # inf and NaN carry no exponent
     return jnp.where(live, mant, 0), jnp.where(live, expo, 0)
