@@ -3,6 +3,7 @@
 import collections
 import random
 
+import multineat
 import numpy as np
 import pytest
 
@@ -37,16 +38,20 @@ def test_seed_42_initial_population_matches_original():
 
 def test_multineat_parameters_are_specs():
     """SPEC §2.2: the original's settings and the MultiNEAT defaults that matter, pinned whatever the
-    installed multineat's defaults are."""
+    installed multineat's defaults are. LinkTries and SplitRecurrent as the original ran them, from
+    multineat 0.12's constructor; SPEC lists the values of Parameters.Reset(), which it does not call."""
     p = G.PARAMS
     spec = {"MutateAddNeuronProb": 0.01, "MutateAddLinkProb": 0.08, "MutateRemLinkProb": 0.02,
             "MutateWeightsProb": 0.90, "MutateNeuronActivationTypeProb": 0.03, "MaxWeight": 8.0,
             "WeightMutationMaxPower": 0.2, "WeightReplacementMaxPower": 1.0, "RecurrentProb": 0.0,
             "MutateWeightsSevereProb": 0.25, "WeightMutationRate": 1.0, "WeightReplacementRate": 0.2,
-            "MutateRemSimpleNeuronProb": 0.0, "MutateAddLinkFromBiasProb": 0.0, "LinkTries": 64}
+            "MutateRemSimpleNeuronProb": 0.0, "MutateAddLinkFromBiasProb": 0.0, "LinkTries": 32}
     for name, value in spec.items():
         assert getattr(p, name) == pytest.approx(value), name
-    assert (p.AllowLoops, p.SplitRecurrent, p.DontUseBiasNeuron, p.MutateOutputActivationFunction) == (False,) * 4
+    assert (p.AllowLoops, p.DontUseBiasNeuron, p.MutateOutputActivationFunction) == (False,) * 3
+    assert p.SplitRecurrent  # with LinkTries 32: multineat 0.12's constructor, which the original used, not SPEC's Reset() values
+    fresh = multineat.Parameters()
+    assert (fresh.LinkTries, fresh.SplitRecurrent) == (32, True)  # the original's multineat.Parameters()
 
 
 def test_initial_genome_starts_from_zero_weight_perceptron():

@@ -53,11 +53,12 @@ def multineat_params() -> multineat.Parameters:
     p.ActivationFunction_Abs_Prob = 0.0
     p.ActivationFunction_UnsignedSine_Prob = 0.0
     p.ActivationFunction_TanhCubic_Prob = 0.0
-    # SPEC §2.2's MultiNEAT defaults, where the pinned multineat==0.12 has others (32, True). LinkTries
-    # is how often add-link draws a candidate link, so it changes the RNG stream of a mutation.
-    # NeuronTries (64 in SPEC) is not exposed by the Python bindings.
-    p.LinkTries = 64
-    p.SplitRecurrent = False
+    # The values the original ran with: its `multineat.Parameters()` (multineat 0.12's constructor, which
+    # does not call Reset()) and it never sets them. SPEC §2.2 lists Reset()'s 64 and false, not the
+    # constructor's. Pinned, so another multineat build cannot change them. LinkTries is how often
+    # add-link draws a candidate link, so it changes a mutation's RNG stream; NeuronTries is not exposed.
+    p.LinkTries = 32
+    p.SplitRecurrent = True
     return p
 
 
