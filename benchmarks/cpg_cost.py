@@ -6,9 +6,9 @@ TF32 (XLA's default precision there), which the engines used before the split ma
 
 Each variant is a jitted scan of --ticks ticks over a vmapped batch of random CPG brains (gene sd 1,
 the RevDE start) on drifted random bodies padded to --hinges hinges (--unique of them, tiled), the
-ticks' outputs summed so nothing is left unused. Times are
-the best of --repeats calls after a warm-up call, in one process: compare them with each other, and per
-tick with a physics tick (50-200 steps of 0.3-0.9 ms on a GPU).
+ticks' outputs summed so nothing is left unused. Times are the best of --repeats calls after a
+warm-up call, in one process: compare them with each other, and per tick with a physics tick
+(50-200 steps of 0.3-0.9 ms on a GPU).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[768, 8192])
     p.add_argument("--hinges", type=int, default=20, help="the template's hinges (state 2H); the paper run's largest is 20")
-    p.add_argument("--ticks", type=int, default=300, help="ticks a scan runs (a 30-s rotation episode: 300)")
+    p.add_argument("--ticks", type=int, default=300, help="ticks a scan runs (a 60-s navigation episode: 300; a 30-s rotation one: 150)")
     p.add_argument("--sd", type=float, default=1.0, help="gene standard deviation of the random brains")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--unique", type=int, default=256, help="distinct brains, tiled to each batch")
@@ -64,13 +64,13 @@ def main() -> None:
     from mjxevo.sim.rollout import cpg_advance, cpg_split, cpg_value
 
     pool = brains(np.random.default_rng(a.seed), a.unique, a.hinges, a.sd)
+    # the float64 map on the host at the scan's last tick, once for the pool: what every variant is measured against
+    pool_ref = pool[1]
+    for _ in range(a.ticks):
+        pool_ref = np.einsum("bij,bj->bi", pool[0], pool_ref)
     rows = []
     for batch in a.batches:
-        mats, states, lives = (np.resize(x, (batch, *x.shape[1:])) for x in pool)
-        # the float64 map on the host, at the scan's last tick: the reference both are measured against
-        ref = states.copy()
-        for _ in range(a.ticks):
-            ref = np.einsum("bij,bj->bi", mats, ref)
+        mats, states, lives, ref = (np.resize(x, (batch, *x.shape[1:])) for x in (*pool, pool_ref))
         m32, s32, lv = jnp.asarray(mats, jnp.float32), jnp.asarray(states, jnp.float32), jnp.asarray(lives)
 
         def split(m, s, live):
