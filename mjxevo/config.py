@@ -47,6 +47,7 @@ class Semantics:
     root_mass: Literal["density", "specified"] = "density"  # row 15
     actuator_force_limit: float | None = None  # row 16 (N m); None = unlimited
     shared_initial_population: bool = True  # row 18
+    autoreset: bool = True  # a diverged CPU episode carries on after MuJoCo's reset (README, row 20a)
 
     def duration(self, task: str) -> float:
         check_task(task)
@@ -69,6 +70,7 @@ _CLEAN = dict(
     root_mass="specified",
     actuator_force_limit=0.948013269,
     shared_initial_population=False,
+    autoreset=False,
 )
 
 

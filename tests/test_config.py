@@ -25,6 +25,7 @@ def test_profiles_follow_the_spec_table():
     assert (ref.root_mass, clean.root_mass) == ("density", "specified")
     assert ref.actuator_force_limit is None and clean.actuator_force_limit == pytest.approx(0.948013269)
     assert (ref.shared_initial_population, clean.shared_initial_population) == (True, False)
+    assert (ref.autoreset, clean.autoreset) == (True, False)
     assert ref.duration("navigation") == 60.0 and clean.duration("navigation") == 40.0
     # Every Semantics field but `profile` differs or is listed as equal: nothing is left unset.
     assert {f.name for f in dataclasses.fields(Semantics)} >= {"cpg_output", "root_mass"}

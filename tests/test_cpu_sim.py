@@ -12,7 +12,7 @@ import pytest
 from mjxevo import model, tasks
 from mjxevo.body.modules import ModuleType as T
 from mjxevo.body.tree import Body, build_body
-from mjxevo.brain.cpg import cpg_map, cpg_network
+from mjxevo.brain.cpg import cpg_network, cpg_output, weight_matrix
 from mjxevo.config import Physics, semantics
 from mjxevo.sim.cpu import Episode, run_episode, simulate
 from mjxevo.sim.timing import episode_schedule
@@ -105,18 +105,24 @@ def _hand_rolled(body: Body, params: np.ndarray, task: str, sem, physics: Physic
     """The original loop written out literally, one mj_step at a time (SPEC §1.7, §7.1)."""
     m = mujoco.MjModel.from_xml_string(model.mjcf(body, sem, physics))
     d = mujoco.MjData(m)
-    cpg = cpg_map(cpg_network(body), params, sem.cpg_initial_state, sem.cpg_output)
+    w = weight_matrix(cpg_network(body), params)
     n = body.num_hinges
-    state = cpg.initial_state
+    state = np.full(2 * n, sem.cpg_initial_state)
     d.ctrl[:] = 0.0
     samples = [d.qpos[0:7].copy()]
     last_control = last_sample = 0.0
     target_index = 0
     sides = None
+    steps = 0
     while d.time < duration:
         if d.time >= last_control + 0.2:
-            state = cpg.step(state)
-            targets = cpg.targets(state)
+            dt = 0.2  # revolve2 0.3's CpgActorController._rk45, literally
+            a1 = np.matmul(w, state)
+            a2 = np.matmul(w, (state + dt / 2 * a1))
+            a3 = np.matmul(w, (state + dt / 2 * a2))
+            a4 = np.matmul(w, (state + dt * a3))
+            state = state + dt / 6 * (a1 + 2 * (a2 + a3) + a4)
+            targets = cpg_output(state[:n], sem.cpg_output)
             if task == "navigation":
                 if sides is None:
                     sides = tasks.classify_sides(d.xanchor[1 : 1 + n, 0])
@@ -130,7 +136,9 @@ def _hand_rolled(body: Body, params: np.ndarray, task: str, sem, physics: Physic
         if d.time >= last_sample + 0.2:
             samples.append(d.qpos[0:7].copy())
             last_sample = int(d.time / 0.2) * 0.2
-        mujoco.mj_step(m, d)
+        mujoco.mj_step(m, d)  # on a bad state MuJoCo resets d, time included, and the loop carries on
+        steps += 1
+        assert steps < 100 * duration / m.opt.timestep, "the loop keeps resetting"
     samples.append(d.qpos[0:7].copy())
     return np.array(samples)
 
@@ -212,14 +220,37 @@ def test_reference_rotation_episode_30s() -> None:
     assert np.isfinite(ep.fitness)
 
 
-def test_divergence_is_reported(tmp_path, monkeypatch) -> None:
-    """Explicit Euler at 10 ms blows up on these light servo bodies (SPEC §10); MuJoCo then resets the
-    data, so the runner stops, marks the episode and scores it NaN (SPEC row 20 ranks it last)."""
+# Explicit Euler at 2.5 ms holds the golden body at rest but blows up under strong oscillation (at 3 ms
+# and more it blows up at rest too, and the original loop would reset for ever).
+EULER = Physics(integrator="Euler", timestep=0.0025)
+
+
+@pytest.mark.parametrize("task", ["rotation", "navigation"])
+def test_divergence_carries_on_after_mujocos_reset_in_reference(task, tmp_path, monkeypatch) -> None:
+    """On a bad state MuJoCo resets mjData, time included; the original loop runs on data.time and
+    carries on. The runner follows it sample for sample: the literal loop is the oracle."""
     monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to ./MUJOCO_LOG.TXT
     body = golden_body()
-    ep = run_episode(body, np.full(4, 3.0), "rotation", REFERENCE, Physics(integrator="Euler", timestep=0.01), 2.0)
-    assert ep.diverged and math.isnan(ep.fitness)
-    assert np.isnan(ep.positions[-1]).all()
+    p = np.full(4, 10.0)
+    ep = run_episode(body, p, task, REFERENCE, EULER, 4.0)
+    ref = _hand_rolled(body, p, task, REFERENCE, EULER, 4.0)
+    assert ep.resets >= 2 and not ep.diverged
+    np.testing.assert_array_equal(ep.positions, ref[:, 0:3])
+    np.testing.assert_array_equal(ep.quaternions, ref[:, 3:7])
+    np.testing.assert_array_equal(ep.times, episode_schedule(4.0, 0.0025).sample_times)  # the new clock's
+    assert np.isfinite(ep.fitness)
+    assert ep.fitness == float(tasks.fitness(task, ref[:, 0:3], ref[:, 3:7], REFERENCE))
+
+
+def test_divergence_ends_the_episode_without_autoreset(tmp_path, monkeypatch) -> None:
+    """Without `autoreset` (clean) the runner stops at the reset, marks the episode and scores it NaN
+    (SPEC row 20 ranks it last)."""
+    monkeypatch.chdir(tmp_path)
+    body = golden_body()
+    assert not CLEAN.autoreset
+    ep = run_episode(body, np.full(4, 10.0), "rotation", dataclasses.replace(REFERENCE, autoreset=False), EULER, 4.0)
+    assert ep.diverged and ep.resets == 1 and math.isnan(ep.fitness)
+    assert np.isnan(ep.positions[-1]).all() and np.isfinite(ep.positions[1]).all()
 
 
 @pytest.mark.parametrize("sem", [REFERENCE, CLEAN], ids=["reference", "clean"])

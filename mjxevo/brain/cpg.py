@@ -1,8 +1,12 @@
 """The CPG network of a body and its discrete 5 Hz map (SPEC §3.3, §3.5, §3.6).
 
 One oscillator (x_i, y_i) per hinge in DoF order. The published code advances the linear ODE s' = W s
-with one classical RK4 step of h = 0.2 s per control tick; for a linear system that is exactly
-s <- M s with M = I + hW + (hW)^2/2 + (hW)^3/6 + (hW)^4/24, which we precompute per robot.
+with one classical RK4 step of h = 0.2 s per control tick. The CPU runner does exactly that, stage by
+stage in float64 as the original's `_rk45`, so its states match the original's to the last bit and
+overflow at the same tick. For a linear system the step is s <- M s with
+M = I + hW + (hW)^2/2 + (hW)^3/6 + (hW)^4/24 (`rk4_map`), which the batched engines precompute per
+robot; it differs from the stages only by rounding (about 1e-14 over 300 ticks) and, for a brain whose
+map grows, overflows 1-3 ticks later.
 """
 
 from __future__ import annotations
@@ -107,20 +111,31 @@ def rk4_map(w: np.ndarray, h: float = CONTROL_PERIOD) -> np.ndarray:
     return eye + a + a2 / 2 + a2 @ a / 6 + a2 @ a2 / 24
 
 
+def rk4_step(w: np.ndarray, state: np.ndarray, h: float = CONTROL_PERIOD) -> np.ndarray:
+    """One classical RK4 step of s' = W s, written as the original's `_rk45` (same operations, same
+    order, so the same float64 rounding)."""
+    a1 = np.matmul(w, state)
+    a2 = np.matmul(w, (state + h / 2 * a1))
+    a3 = np.matmul(w, (state + h / 2 * a2))
+    a4 = np.matmul(w, (state + h * a3))
+    return state + h / 6 * (a1 + 2 * (a2 + a3) + a4)
+
+
 @dataclasses.dataclass(frozen=True)
 class CpgMap:
-    """The per-robot discrete CPG map: state <- matrix @ state, targets = output(x)."""
+    """One robot's CPG on the CPU: state <- one RK4 step of s' = W s per tick, targets = output(x)."""
 
-    matrix: np.ndarray  # (2n, 2n)
+    weights: np.ndarray  # W, (2n, 2n)
     initial_state: np.ndarray  # (2n,)
     output: Literal["clip", "tanh"]
+    period: float = CONTROL_PERIOD
 
     @property
     def num_cpgs(self) -> int:
-        return self.matrix.shape[0] // 2
+        return self.weights.shape[0] // 2
 
     def step(self, state: np.ndarray) -> np.ndarray:
-        return self.matrix @ state
+        return rk4_step(self.weights, state, self.period)
 
     def targets(self, state: np.ndarray) -> np.ndarray:
         return cpg_output(state[: self.num_cpgs], self.output)
@@ -140,6 +155,5 @@ def cpg_output(x: np.ndarray, output: str, xp=np) -> np.ndarray:
 def cpg_map(
     network: CpgNetwork, params: np.ndarray, initial_state: float, output: Literal["clip", "tanh"]
 ) -> CpgMap:
-    """Precompute the discrete map of one robot from its CPG parameter vector."""
-    m = rk4_map(weight_matrix(network, params))
-    return CpgMap(m, np.full(2 * network.num_cpgs, float(initial_state)), output)
+    """One robot's CPG from its parameter vector."""
+    return CpgMap(weight_matrix(network, params), np.full(2 * network.num_cpgs, float(initial_state)), output)

@@ -5,7 +5,15 @@ physics step: control if a 5 Hz tick is due (CPG step, targets, steering for nav
 due, one mj_step; a final sample after the loop. The tick times come from `timing.episode_schedule`,
 which replicates the float64 time arithmetic; the runner checks data.time against it at every event.
 Between events it calls mj_step(m, d, n), which is the same as n single steps.
+
+On a bad state (NaN or |x| > 1e10 in qpos, qvel or qacc) MuJoCo resets mjData, time and controls
+included. The original loop runs on data.time and its last tick times, so it carries on: the robot
+restarts from the initial pose with zero controls, and the next control and sample happen when the new
+clock reaches the next tick after the last ones done, i.e. at the same schedule steps on the new clock;
+the CPG state and the steering state carry on. `Semantics.autoreset` (reference) replicates that; without
+it (clean) the episode ends there and scores NaN.
 """
+
 
 from __future__ import annotations
 
@@ -22,6 +30,10 @@ from mjxevo.config import CONTROL_PERIOD, Physics, Semantics, check_task
 from mjxevo.model import mjcf
 from mjxevo.sim.timing import Schedule, episode_schedule
 
+# An episode that keeps diverging would run forever in the original loop (each reset rewinds the clock);
+# past this many resets it ends and scores NaN.
+MAX_RESETS = 100
+
 _BAD_STATE = (
     mujoco.mjtWarning.mjWARN_BADQPOS,
     mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -37,24 +49,28 @@ class Trajectory:
       times: (S,) data.time at each sample.
       positions: (S, 3) free-joint qpos[0:3], the core's centre in the world.
       quaternions: (S, 4) free-joint qpos[3:7], MuJoCo order (w, x, y, z).
-      diverged: MuJoCo hit a bad (non-finite or huge) state and reset; samples from then on are NaN.
+      diverged: the episode ended at a bad (non-finite or huge) state; samples from then on are NaN.
+      resets: stretches between ticks in which MuJoCo reset at a bad state and the episode carried on
+        (`Semantics.autoreset`); several resets in one stretch count once.
     """
 
     times: np.ndarray
     positions: np.ndarray
     quaternions: np.ndarray
     diverged: bool = False
+    resets: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
 class Episode:
-    """A trajectory and its fitness (NaN when the simulation diverged)."""
+    """A trajectory and its fitness (NaN when the episode ended at a bad state)."""
 
     times: np.ndarray
     positions: np.ndarray
     quaternions: np.ndarray
     fitness: float
     diverged: bool = False
+    resets: int = 0
 
 
 def hinge_joint_ids(model: mujoco.MjModel, num_hinges: int) -> np.ndarray:
@@ -104,7 +120,7 @@ def run_episode(
         fit = float("nan")
     else:
         fit = float(tasks.fitness(task, traj.positions, traj.quaternions, semantics))
-    return Episode(traj.times, traj.positions, traj.quaternions, fit, traj.diverged)
+    return Episode(traj.times, traj.positions, traj.quaternions, fit, traj.diverged, traj.resets)
 
 
 def _run(
@@ -136,13 +152,11 @@ def _run(
     events = sorted(set(controls) | set(samples))
     step = 0
     diverged = False
+    resets = 0
     for e in events:
-        if e > step:
-            mujoco.mj_step(model, data, e - step)
-            step = e
-            if _bad_state(data):
-                diverged = True
-                break
+        step, resets, diverged = _advance(model, data, step, e, resets, semantics.autoreset)
+        if diverged:
+            break
         if e in controls:
             _check_time(data.time, schedule.control_times[controls[e]])
             state = cpg.step(state)
@@ -162,19 +176,46 @@ def _run(
             qpos[k] = data.qpos[0:7]
             last_k = k
     if not diverged:
-        if schedule.num_steps > step:
-            mujoco.mj_step(model, data, schedule.num_steps - step)
-        if _bad_state(data):
-            diverged = True
-        else:
-            _check_time(data.time, schedule.sample_times[-1])
-            times[-1] = data.time
-            qpos[-1] = data.qpos[0:7]
-    return Trajectory(times, qpos[:, 0:3].copy(), qpos[:, 3:7].copy(), diverged)
+        step, resets, diverged = _advance(model, data, step, schedule.num_steps, resets, semantics.autoreset)
+    if not diverged:
+        _check_time(data.time, schedule.sample_times[-1])
+        times[-1] = data.time
+        qpos[-1] = data.qpos[0:7]
+    return Trajectory(times, qpos[:, 0:3].copy(), qpos[:, 3:7].copy(), diverged, resets)
+
+
+def _advance(model: mujoco.MjModel, data: mujoco.MjData, step: int, target: int, resets: int,
+             autoreset: bool) -> tuple[int, int, bool]:
+    """Step from schedule step `step` to `target`; returns (step, resets, ended at a bad state).
+
+    After a reset the new clock counts from 0 again (data.time = j timesteps), and the original loop
+    does nothing until the clock reaches the next tick, which is `target` or later."""
+    while step < target:
+        mujoco.mj_step(model, data, target - step)
+        if not _bad_state(data):
+            return target, resets, False
+        resets += 1
+        if not autoreset or resets > MAX_RESETS:
+            return target, resets, True
+        for w in _BAD_STATE:
+            data.warning[w].number = 0  # so that the next reset shows
+        step = _steps_since_reset(data.time, model.opt.timestep)
+    return step, resets, False
+
+
+def _steps_since_reset(time: float, timestep: float) -> int:
+    """The number of mj_steps that accumulate `time` from 0, as MuJoCo adds `timestep` each step."""
+    t, j = 0.0, 0
+    while t < time:
+        t += timestep
+        j += 1
+    if t != time:
+        raise RuntimeError(f"data.time {time!r} after a reset is not a whole number of {timestep!r} steps")
+    return j
 
 
 def _bad_state(data: mujoco.MjData) -> bool:
-    # MuJoCo resets mjData (time included) on a bad state; the schedule is then void.
+    # MuJoCo resets mjData (time included) on a bad state: see the module docstring.
     return any(data.warning[w].number > 0 for w in _BAD_STATE)
 
 
