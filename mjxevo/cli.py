@@ -49,7 +49,7 @@ def cmd_body(args: argparse.Namespace) -> int:
     from mjxevo.body.describe import describe_body
 
     _, body = _load_body(args)
-    print(json.dumps(describe_body(body), indent=2 if args.indent else None))
+    print(json.dumps(describe_body(body, _semantics(args).descriptor_grid), indent=2 if args.indent else None))
     return 0
 
 

@@ -48,6 +48,7 @@ class Semantics:
     actuator_force_limit: float | None = None  # row 16 (N m); None = unlimited
     shared_initial_population: bool = True  # row 18
     autoreset: bool = True  # a diverged CPU episode carries on after MuJoCo's reset (README, row 20a)
+    descriptor_grid: Literal["to_grid", "grid_position"] = "to_grid"  # README, row 20b
 
     def duration(self, task: str) -> float:
         check_task(task)
@@ -71,6 +72,7 @@ _CLEAN = dict(
     actuator_force_limit=0.948013269,
     shared_initial_population=False,
     autoreset=False,
+    descriptor_grid="grid_position",
 )
 
 

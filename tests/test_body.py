@@ -10,7 +10,9 @@ import pytest
 from mjxevo.body import ModuleType as T
 from mjxevo.body import build_body, descriptors, develop
 from mjxevo.body import genotype as G
+from mjxevo.body.descriptors import to_grid_cells
 from mjxevo.brain.genotype import NUM_ROWS, brain_layout, row_index
+from mjxevo.config import semantics
 
 
 def test_golden_structure(golden):
@@ -239,6 +241,34 @@ def test_rotated_brick_makes_a_3d_body():
     d = descriptors(body)
     assert d.proportion == pytest.approx(1 / 2)  # grid 2 x 1 x 2
     assert d.symmetry == 0.0
+
+
+def test_descriptor_grid_of_a_turned_hinge_child():
+    """The original's `Body.to_grid` puts a hinge's child one cell along world +x from the hinge,
+    whatever the hinge's orientation (revolve2 0.3 `_GridMaker`); the true cell is `grid_position`."""
+    body = _chain([(T.HINGE, 0, 3, 0), (T.BRICK, 1, 0, 0)])  # core, left hinge, brick on it
+    assert body.grid_position(2) == (0, 2, 0)
+    assert to_grid_cells(body) == [(0, (0, 0, 0)), (1, (0, 1, 0)), (2, (1, 1, 0))]
+    ref, clean = descriptors(body, "to_grid"), descriptors(body, "grid_position")
+    assert (ref.proportion, ref.coverage) == (1 / 2, 3 / 4)  # grid 2 x 2 x 1
+    assert (clean.proportion, clean.coverage) == (1 / 3, 1.0)  # grid 1 x 3 x 1
+    assert descriptors(body) == ref  # reference is the default
+    assert semantics("reference").descriptor_grid == "to_grid"
+    assert semantics("clean").descriptor_grid == "grid_position"
+    with pytest.raises(ValueError, match="descriptor grid"):
+        descriptors(body, "voxels")
+
+
+def test_descriptor_grid_cells_can_overlap_as_in_the_original():
+    # Core, front brick with a hinge on its left (true cell (1, 1, 0)); core, left hinge with a brick
+    # (true cell (0, 2, 0), to_grid (1, 1, 0)): the brick, visited later, takes the hinge's cell.
+    body = _chain([(T.BRICK, 0, 0, 0), (T.HINGE, 1, 2, 0), (T.HINGE, 0, 3, 0), (T.BRICK, 3, 0, 0)])
+    assert [body.grid_position(i) for i in range(5)] == [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 2, 0)]
+    assert to_grid_cells(body) == [(0, (0, 0, 0)), (1, (1, 0, 0)), (2, (1, 1, 0)), (3, (0, 1, 0)), (4, (1, 1, 0))]
+    ref, clean = descriptors(body, "to_grid"), descriptors(body, "grid_position")
+    assert (ref.proportion, ref.coverage) == (1 / 2, 5 / 4)  # 5 modules in 4 cells, as the original reports
+    assert (clean.proportion, clean.coverage) == (1 / 3, 5 / 6)
+    assert ref.symmetry == clean.symmetry == 0.0  # flat, and the core sits at the edge in x and y
 
 
 def test_build_body_rejects_bad_trees():

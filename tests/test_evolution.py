@@ -2,6 +2,7 @@
 resume. Most tests use a fake engine (fitness = a known function of the CPG parameters) so that the
 loop's logic is tested without physics; the resume test runs the real smoke config on CPU MuJoCo."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -12,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mjxevo.body import descriptors, develop
 from mjxevo.body import genotype as G
 from mjxevo.brain import brain_layout, extract_params
 from mjxevo.config import MAX_SEED, experiment_from_mapping
@@ -183,6 +185,10 @@ def test_counts_and_database(tmp_path):
         assert all(len(i.learning_curve) == 3 for i in learners)
         assert all(np.all(np.diff(i.learning_curve) >= 0) for i in learners)  # elitist
         assert gens[1]["episodes"] == sum(1 for i in db.individuals(run.run_id, 1) if i.num_hinges > 0) * (4 + 2 * 12)
+        for i in db.individuals(run.run_id):  # SPEC §8.2 on the profile's grid (reference: to_grid)
+            body = develop(G.deserialize(i.body_genome), "argmin")
+            expected = dataclasses.asdict(descriptors(body, "to_grid"))
+            assert i.descriptors == {k: expected[k] for k in i.descriptors} and i.num_hinges == body.num_hinges
     # shared initial population: both seeds start from the same genomes, then diverge
     a, b = (db.individuals(r.run_id, 0) for r in sweep.runs)
     assert [x.body_genome for x in a] == [x.body_genome for x in b]

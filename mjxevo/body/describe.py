@@ -6,12 +6,13 @@ import dataclasses
 import math
 from typing import Any
 
-from mjxevo.body.descriptors import descriptors
+from mjxevo.body.descriptors import Grid, descriptors
 from mjxevo.body.tree import Body
 from mjxevo.brain.genotype import GENES_PER_ROW, brain_layout
 
 
-def describe_body(body: Body) -> dict[str, Any]:
+def describe_body(body: Body, grid: Grid = "to_grid") -> dict[str, Any]:
+    """Modules, DoF order, CPG connections and descriptors (on `grid`, see `body.descriptors`)."""
     layout = brain_layout(body)
     dofs = body.dof_modules
     modules = [
@@ -49,5 +50,6 @@ def describe_body(body: Body) -> dict[str, Any]:
         ],
         "cpg_connections": connections,
         "num_cpg_params": layout.num_params,
-        "descriptors": dataclasses.asdict(descriptors(body)),
+        "descriptor_grid": grid,
+        "descriptors": dataclasses.asdict(descriptors(body, grid)),
     }

@@ -327,7 +327,7 @@ class Sweep:
     def _write(self, run: Run, kids: list[Individual], wall: float, best: float, mean: float) -> None:
         records = []
         for ind in kids:
-            d = dataclasses.asdict(descriptors(ind.body))
+            d = dataclasses.asdict(descriptors(ind.body, run.config.semantics.descriptor_grid))
             records.append(
                 IndividualRecord(
                     individual_id=ind.id,
