@@ -220,26 +220,44 @@ def test_reference_rotation_episode_30s() -> None:
     assert np.isfinite(ep.fitness)
 
 
-# Explicit Euler at 2.5 ms holds the golden body at rest but blows up under strong oscillation (at 3 ms
-# and more it blows up at rest too, and the original loop would reset for ever).
+# Explicit Euler at 2.5 ms holds the golden body at rest but blows up under strong oscillation; at 3 ms
+# it blows up more often; at 3.5 ms it blows up at rest too, before the first control call.
 EULER = Physics(integrator="Euler", timestep=0.0025)
 
 
-@pytest.mark.parametrize("task", ["rotation", "navigation"])
-def test_divergence_carries_on_after_mujocos_reset_in_reference(task, tmp_path, monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "task, timestep, params, min_resets",
+    [("rotation", 0.0025, np.full(4, 10.0), 2), ("navigation", 0.0025, np.full(4, 10.0), 2),
+     ("rotation", 0.003, 20 * np.random.default_rng(0).normal(size=4), 10)],
+)
+def test_divergence_carries_on_after_mujocos_reset_in_reference(task, timestep, params, min_resets, tmp_path,
+                                                               monkeypatch) -> None:
     """On a bad state MuJoCo resets mjData, time included; the original loop runs on data.time and
     carries on. The runner follows it sample for sample: the literal loop is the oracle."""
     monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to ./MUJOCO_LOG.TXT
     body = golden_body()
-    p = np.full(4, 10.0)
-    ep = run_episode(body, p, task, REFERENCE, EULER, 4.0)
-    ref = _hand_rolled(body, p, task, REFERENCE, EULER, 4.0)
-    assert ep.resets >= 2 and not ep.diverged
+    physics = Physics(integrator="Euler", timestep=timestep)
+    ep = run_episode(body, params, task, REFERENCE, physics, 4.0)
+    ref = _hand_rolled(body, params, task, REFERENCE, physics, 4.0)
+    assert ep.resets >= min_resets and not ep.diverged
     np.testing.assert_array_equal(ep.positions, ref[:, 0:3])
     np.testing.assert_array_equal(ep.quaternions, ref[:, 3:7])
-    np.testing.assert_array_equal(ep.times, episode_schedule(4.0, 0.0025).sample_times)  # the new clock's
+    np.testing.assert_array_equal(ep.times, episode_schedule(4.0, timestep).sample_times)  # the new clock's
     assert np.isfinite(ep.fitness)
     assert ep.fitness == float(tasks.fitness(task, ref[:, 0:3], ref[:, 3:7], REFERENCE))
+
+
+def test_divergence_that_recurs_before_a_control_call_ends_the_episode(tmp_path, monkeypatch) -> None:
+    """Every reset restarts from the same state with zero controls; at explicit Euler 3.5 ms the golden
+    body blows up from there before the first tick, so the original loop would reset for ever. The
+    runner ends the episode at the second reset and scores it NaN."""
+    monkeypatch.chdir(tmp_path)
+    body = golden_body()
+    physics = Physics(integrator="Euler", timestep=0.0035)
+    ep = run_episode(body, np.zeros(4), "rotation", REFERENCE, physics, 2.0)
+    assert ep.diverged and ep.resets == 2 and math.isnan(ep.fitness)
+    with pytest.raises(AssertionError, match="keeps resetting"):
+        _hand_rolled(body, np.zeros(4), "rotation", REFERENCE, physics, 2.0)
 
 
 def test_divergence_ends_the_episode_without_autoreset(tmp_path, monkeypatch) -> None:

@@ -12,8 +12,12 @@ restarts from the initial pose with zero controls, and the next control and samp
 clock reaches the next tick after the last ones done, i.e. at the same schedule steps on the new clock;
 the CPG state and the steering state carry on. `Semantics.autoreset` (reference) replicates that; without
 it (clean) the episode ends there and scores NaN.
-"""
 
+After a reset the state is always the same (initial pose, zero controls, no warm start, clock 0), so a
+second reset before the next control call would recur for ever: the original loop never ends. The
+runner ends such an episode at that second reset and scores it NaN. Otherwise every reset uses up a
+control call, so an episode has at most one reset more than control calls.
+"""
 
 from __future__ import annotations
 
@@ -29,10 +33,6 @@ from mjxevo.brain.cpg import CpgMap, cpg_map, cpg_network
 from mjxevo.config import CONTROL_PERIOD, Physics, Semantics, check_task
 from mjxevo.model import mjcf
 from mjxevo.sim.timing import Schedule, episode_schedule
-
-# An episode that keeps diverging would run forever in the original loop (each reset rewinds the clock);
-# past this many resets it ends and scores NaN.
-MAX_RESETS = 100
 
 _BAD_STATE = (
     mujoco.mjtWarning.mjWARN_BADQPOS,
@@ -50,8 +50,8 @@ class Trajectory:
       positions: (S, 3) free-joint qpos[0:3], the core's centre in the world.
       quaternions: (S, 4) free-joint qpos[3:7], MuJoCo order (w, x, y, z).
       diverged: the episode ended at a bad (non-finite or huge) state; samples from then on are NaN.
-      resets: stretches between ticks in which MuJoCo reset at a bad state and the episode carried on
-        (`Semantics.autoreset`); several resets in one stretch count once.
+      resets: MuJoCo's resets at a bad state, the episode carrying on after all but (when it ended there)
+        the last (`Semantics.autoreset`).
     """
 
     times: np.ndarray
@@ -153,11 +153,15 @@ def _run(
     step = 0
     diverged = False
     resets = 0
+    resets_since_control = 0
     for e in events:
-        step, resets, diverged = _advance(model, data, step, e, resets, semantics.autoreset)
+        step, r, diverged = _advance(model, data, step, e, resets_since_control, semantics.autoreset)
+        resets += r
+        resets_since_control += r
         if diverged:
             break
         if e in controls:
+            resets_since_control = 0
             _check_time(data.time, schedule.control_times[controls[e]])
             state = cpg.step(state)
             targets = cpg.targets(state)
@@ -176,7 +180,8 @@ def _run(
             qpos[k] = data.qpos[0:7]
             last_k = k
     if not diverged:
-        step, resets, diverged = _advance(model, data, step, schedule.num_steps, resets, semantics.autoreset)
+        step, r, diverged = _advance(model, data, step, schedule.num_steps, resets_since_control, semantics.autoreset)
+        resets += r
     if not diverged:
         _check_time(data.time, schedule.sample_times[-1])
         times[-1] = data.time
@@ -184,18 +189,21 @@ def _run(
     return Trajectory(times, qpos[:, 0:3].copy(), qpos[:, 3:7].copy(), diverged, resets)
 
 
-def _advance(model: mujoco.MjModel, data: mujoco.MjData, step: int, target: int, resets: int,
+def _advance(model: mujoco.MjModel, data: mujoco.MjData, step: int, target: int, resets_since_control: int,
              autoreset: bool) -> tuple[int, int, bool]:
-    """Step from schedule step `step` to `target`; returns (step, resets, ended at a bad state).
+    """Step from schedule step `step` to `target`; returns (step, resets seen, ended at a bad state).
 
     After a reset the new clock counts from 0 again (data.time = j timesteps), and the original loop
-    does nothing until the clock reaches the next tick, which is `target` or later."""
+    does nothing until the clock reaches the next tick, which is `target` or later. Several resets
+    within one mj_step(m, d, n) show as one (mj_resetData clears the warnings), but only where the
+    episode never ends, which the next try catches."""
+    resets = 0
     while step < target:
         mujoco.mj_step(model, data, target - step)
         if not _bad_state(data):
             return target, resets, False
         resets += 1
-        if not autoreset or resets > MAX_RESETS:
+        if not autoreset or resets_since_control + resets >= 2:  # see the module docstring
             return target, resets, True
         for w in _BAD_STATE:
             data.warning[w].number = 0  # so that the next reset shows

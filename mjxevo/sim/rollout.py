@@ -57,7 +57,7 @@ jax.tree_util.register_dataclass(
 # overflows to ±inf where float64 would.
 F64_MAX_EXP = 1024  # float64 overflows at 2**1024
 BAD_CTRL = mujoco.mjMAXVAL  # C MuJoCo's bound on a control (mju_isBad: 1e10)
-BAD_STATE = mujoco.mjMAXVAL  # and on qpos, qvel, qacc: past it C MuJoCo warns and resets, and the CPU runner scores NaN
+BAD_STATE = mujoco.mjMAXVAL  # and on qpos, qvel, qacc: past it C MuJoCo warns and resets (sim.cpu); here -inf
 # A term from a state entry more than 2**120 below the row's largest is dropped: below float32
 # rounding unless the matrix entries differ by more than 2**96, and ldexp would make it subnormal,
 # which GPUs flush to zero.
