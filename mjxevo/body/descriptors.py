@@ -11,7 +11,7 @@ later one in its visiting order stays). `grid="to_grid"` (the `reference` profil
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from mjxevo.body.modules import ACTOR_SLOT_ORDER, SLOT_QUARTER_TURNS, ModuleType
 from mjxevo.body.tree import Body, IntVec3, rot_x, rot_z
 
 Grid = Literal["to_grid", "grid_position"]
-GRIDS: tuple[str, ...] = ("to_grid", "grid_position")
+GRIDS: tuple[str, ...] = get_args(Grid)
 
 
 @dataclasses.dataclass(frozen=True)
