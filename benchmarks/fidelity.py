@@ -4,6 +4,9 @@
     python benchmarks/fidelity.py run --task rotation --physics fast --engine mjx --out F.json
     python benchmarks/fidelity.py compare R.json F.json [more.json ...]
 
+compare prints each candidate's Spearman against the reference with a 95 % paired-bootstrap interval,
+and an interval of its difference from the first candidate named (first minus this one).
+
 Pairs are deterministic in --seed: bodies from random initial genomes with 0-20 extra mutations, kept
 only if they have a hinge (hinge-less robots are not simulated, SPEC §4.2), and N(0, 1) brains. The
 `reference` semantics profile is used throughout; only the physics differs.
@@ -93,26 +96,60 @@ def run(args: argparse.Namespace) -> None:
     print(f"{args.task} {args.physics} {args.engine}: {len(fitness)} pairs in {wall:.1f} s -> {args.out}")
 
 
-def compare(args: argparse.Namespace) -> None:
+def _spearman(a: np.ndarray, b: np.ndarray) -> float:
     from scipy.stats import spearmanr
 
+    return float(spearmanr(a, b).statistic)
+
+
+def spearman_interval(ref: np.ndarray, cand: np.ndarray, base: np.ndarray | None = None,
+                      resamples: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """95 % paired-bootstrap interval of Spearman(ref, cand), or, given base, of
+    Spearman(ref, base) - Spearman(ref, cand): the pairs are resampled together, so the interval
+    says how much of a difference between candidates is the sample's luck."""
+    from scipy.stats import bootstrap
+
+    if base is None:
+        data, stat = (ref, cand), _spearman
+    else:
+        data, stat = (ref, base, cand), lambda r, b, c: _spearman(r, b) - _spearman(r, c)
+    res = bootstrap(data, stat, paired=True, vectorized=False, n_resamples=resamples,
+                    method="percentile", rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def compare(args: argparse.Namespace) -> None:
     ref = json.loads(Path(args.reference).read_text())
     f0 = np.array(ref["fitness"])
     print(f"reference: {args.reference} ({ref['task']}, {ref['physics_preset']}, {ref['engine']}, n={len(f0)})")
-    print(f"{'candidate':40s} {'spearman':>9s} {'median|d|':>10s} {'ref |f| med':>11s} {'nonfinite':>9s} {'wall s':>8s}")
-    rows = []
+    print(f"{'candidate':40s} {'spearman':>9s} {'95% interval':>15s} {'vs first':>17s} "
+          f"{'median|d|':>10s} {'ref |f| med':>11s} {'nonfinite':>9s} {'wall s':>8s}")
+    cands = []
     for path in args.candidates:
         c = json.loads(Path(path).read_text())
         if c["task"] != ref["task"] or c["seed"] != ref["seed"]:
             raise SystemExit(f"{path}: task/seed differ from the reference")
-        f1 = np.array(c["fitness"])[: len(f0)]
-        ok = np.isfinite(f1) & np.isfinite(f0[: len(f1)])
-        rho = float(spearmanr(f0[: len(f1)][ok], f1[ok]).statistic)
-        mad = float(np.median(np.abs(f0[: len(f1)][ok] - f1[ok])))
-        rows.append({"candidate": path, "physics_preset": c["physics_preset"], "engine": c["engine"], "spearman": rho, "median_abs_diff": mad, "nonfinite": int((~ok).sum()), "wall_s": c["wall_s"]})
-        print(f"{c['physics_preset'] + ' / ' + c['engine']:40s} {rho:9.3f} {mad:10.4f} {np.median(np.abs(f0)):11.4f} {int((~ok).sum()):9d} {c['wall_s']:8.1f}")
+        if len(c["fitness"]) < len(f0):
+            raise SystemExit(f"{path}: {len(c['fitness'])} pairs, the reference has {len(f0)}")
+        cands.append((path, c, np.array(c["fitness"])[: len(f0)]))
+    first = cands[0][2]
+    rows = []
+    for path, c, f1 in cands:
+        ok = np.isfinite(f1) & np.isfinite(f0)
+        rho = _spearman(f0[ok], f1[ok])
+        lo, hi = spearman_interval(f0[ok], f1[ok], resamples=args.resamples)
+        both = ok & np.isfinite(first)
+        dlo, dhi = spearman_interval(f0[both], f1[both], first[both], resamples=args.resamples)
+        mad = float(np.median(np.abs(f0[ok] - f1[ok])))
+        rows.append({"candidate": path, "physics_preset": c["physics_preset"], "engine": c["engine"], "spearman": rho,
+                     "spearman_95": [lo, hi], "first_minus_this_95": [dlo, dhi],
+                     "median_abs_diff": mad, "nonfinite": int((~ok).sum()), "wall_s": c["wall_s"]})
+        print(f"{c['physics_preset'] + ' / ' + c['engine']:40s} {rho:9.3f} {f'[{lo:.3f}, {hi:.3f}]':>15s} "
+              f"{f'[{dlo:+.3f}, {dhi:+.3f}]':>17s} {mad:10.4f} {np.median(np.abs(f0)):11.4f} {int((~ok).sum()):9d} {c['wall_s']:8.1f}")
     if args.out:
-        write_json(args.out, {**provenance(), "reference": args.reference, "task": ref["task"], "rows": rows})
+        write_json(args.out, {**provenance(), "reference": args.reference, "task": ref["task"], "pairs": len(f0),
+                              "bootstrap": {"resamples": args.resamples, "method": "percentile, paired", "seed": 0},
+                              "rows": rows})
 
 
 def main() -> None:
@@ -135,6 +172,7 @@ def main() -> None:
     c = sub.add_parser("compare")
     c.add_argument("reference")
     c.add_argument("candidates", nargs="+")
+    c.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples of the 95 %% intervals")
     c.add_argument("--out", type=Path)
     c.set_defaults(func=compare)
     args = p.parse_args()

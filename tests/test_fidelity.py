@@ -1,0 +1,38 @@
+"""The bootstrap intervals of `benchmarks/fidelity.py compare`."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
+from fidelity import spearman_interval  # noqa: E402
+
+
+def test_interval_of_a_perfect_ranking_is_one():
+    ref = np.arange(50.0)
+    assert spearman_interval(ref, 2 * ref + 1, resamples=200) == pytest.approx((1.0, 1.0))
+
+
+def test_interval_holds_the_sample_value_and_narrows_with_more_pairs():
+    rng = np.random.default_rng(1)
+    intervals = []
+    for n in (100, 1600):
+        ref = rng.normal(size=n)
+        cand = ref + rng.normal(size=n)  # population Spearman of this pair: 6/pi * asin(0.5 / sqrt(2)) ~ 0.69
+        lo, hi = spearman_interval(ref, cand, resamples=500)
+        assert lo < 0.69 < hi
+        intervals.append(hi - lo)
+    assert intervals[1] < intervals[0] / 2  # width ~ 1/sqrt(n): about a quarter at 16 times the pairs
+
+
+def test_difference_from_itself_is_zero_and_from_a_worse_candidate_positive():
+    rng = np.random.default_rng(2)
+    ref = rng.normal(size=400)
+    good, bad = ref + 0.1 * rng.normal(size=400), ref + rng.normal(size=400)
+    assert spearman_interval(ref, good, good, resamples=200) == pytest.approx((0.0, 0.0))
+    lo, hi = spearman_interval(ref, bad, good, resamples=500)  # good minus bad
+    assert 0 < lo < hi
