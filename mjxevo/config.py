@@ -134,8 +134,11 @@ PHYSICS_PRESETS: dict[str, Physics] = {
     "implicit1ms_floor": Physics(integrator="implicitfast", timestep=0.001, iterations=4, ls_iterations=4, self_collision=False),
     "implicit2ms_floor_it10": Physics(integrator="implicitfast", timestep=0.002, iterations=10, ls_iterations=10, self_collision=False),
     "implicit05ms_full": Physics(integrator="implicitfast", timestep=0.0005),
+    "implicit05ms_floor": Physics(integrator="implicitfast", timestep=0.0005, iterations=4, ls_iterations=4, self_collision=False),
+    "implicit067ms_floor": Physics(integrator="implicitfast", timestep=0.2 / 300, iterations=4, ls_iterations=4, self_collision=False),
     "implicit1ms_floor_it10": Physics(integrator="implicitfast", timestep=0.001, iterations=10, ls_iterations=10, self_collision=False),
     "implicit15ms_floor_it10": Physics(integrator="implicitfast", timestep=0.0015, iterations=10, ls_iterations=10, self_collision=False),
+    "implicit08ms_floor": Physics(integrator="implicitfast", timestep=0.0008, iterations=4, ls_iterations=4, self_collision=False),
     "implicit2ms_floor_it20": Physics(integrator="implicitfast", timestep=0.002, iterations=20, ls_iterations=20, self_collision=False),
     "rk4_2ms_floor": Physics(integrator="RK4", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
     "implicit5ms_floor_mcp12": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False, max_contact_points=12),
@@ -147,12 +150,15 @@ PHYSICS_PRESETS: dict[str, Physics] = {
 FAST_CONTACT_CAP = 64
 PHYSICS_PRESETS["implicit4ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit4ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 PHYSICS_PRESETS["implicit1ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit1ms_floor"], max_contact_points=FAST_CONTACT_CAP)
+PHYSICS_PRESETS["implicit05ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit05ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 # The fast defaults, per task, chosen by the fidelity study (README, benchmarks/results/fidelity_*.json):
-# the largest timestep whose fitness keeps Spearman >= 0.9 against the reference on 200 random
-# body/brain pairs (C MuJoCo, which has no cap), with the lossless contact cap above.
-# Navigation (60 s, steering) is far more sensitive than rotation.
+# fitness keeps Spearman >= 0.9 against the reference on 400 random body/brain pairs (C MuJoCo,
+# which has no cap; tests/test_fidelity.py), with the lossless contact cap above. Navigation (60 s,
+# steering) is far more sensitive than rotation: its 1 ms passed on the first 200 pairs (0.901) but
+# not on 400 (0.890), and of 0.5-2 ms only 0.5 ms passes on 400 (0.918). Rotation keeps 4 ms, the
+# largest that passed on 200 and 400 (5 ms: 0.880 on 200, 0.905 on 400).
 PHYSICS_PRESETS["fast_rotation"] = PHYSICS_PRESETS["implicit4ms_floor_mcp64"]
-PHYSICS_PRESETS["fast_navigation"] = PHYSICS_PRESETS["implicit1ms_floor_mcp64"]
+PHYSICS_PRESETS["fast_navigation"] = PHYSICS_PRESETS["implicit05ms_floor_mcp64"]
 
 
 def fast_physics(task: str) -> Physics:

@@ -36,3 +36,20 @@ def test_difference_from_itself_is_zero_and_from_a_worse_candidate_positive():
     assert spearman_interval(ref, good, good, resamples=200) == pytest.approx((0.0, 0.0))
     lo, hi = spearman_interval(ref, bad, good, resamples=500)  # good minus bad
     assert 0 < lo < hi
+
+
+@pytest.mark.parametrize("task", ["rotation", "navigation"])
+def test_fast_default_keeps_issue_3s_rank_correlation_in_the_committed_study(task):
+    """Each fast default (less MJX's contact cap, which C MuJoCo ignores) has Spearman >= 0.9 against
+    the reference in the committed 400-pair study, as issue 3 requires."""
+    import dataclasses
+    import json
+
+    from mjxevo.config import PHYSICS_PRESETS, fast_physics
+
+    summary = json.loads((Path(__file__).parent.parent / "benchmarks" / "results" / f"fidelity_{task}_400_summary.json").read_text())
+    assert summary["task"] == task and summary["pairs"] >= 400
+    default = dataclasses.replace(fast_physics(task), max_contact_points=None)
+    rows = [r for r in summary["rows"] if PHYSICS_PRESETS[r["physics_preset"]] == default]
+    assert len(rows) == 1
+    assert rows[0]["spearman"] >= 0.9 and rows[0]["nonfinite"] == 0
