@@ -1,4 +1,4 @@
-"""The bootstrap intervals of `benchmarks/fidelity.py compare`."""
+"""The fidelity study: the bootstrap intervals of `benchmarks/fidelity.py compare`, and the fast defaults against the committed summaries."""
 
 from __future__ import annotations
 
