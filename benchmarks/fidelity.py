@@ -134,12 +134,13 @@ def compare(args: argparse.Namespace) -> None:
         cands.append((path, c, np.array(c["fitness"])[: len(f0)]))
     first = cands[0][2]
     rows = []
-    for path, c, f1 in cands:
+    for i, (path, c, f1) in enumerate(cands):
         ok = np.isfinite(f1) & np.isfinite(f0)
         rho = _spearman(f0[ok], f1[ok])
         lo, hi = spearman_interval(f0[ok], f1[ok], resamples=args.resamples)
         both = ok & np.isfinite(first)
-        dlo, dhi = spearman_interval(f0[both], f1[both], first[both], resamples=args.resamples)
+        dlo, dhi = (spearman_interval(f0[both], f1[both], first[both], resamples=args.resamples) if i
+                    else (0.0, 0.0))  # the first against itself
         mad = float(np.median(np.abs(f0[ok] - f1[ok])))
         rows.append({"candidate": path, "physics_preset": c["physics_preset"], "engine": c["engine"], "spearman": rho,
                      "spearman_95": [lo, hi], "first_minus_this_95": [dlo, dhi],
