@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -11,13 +13,15 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
 from fidelity import spearman_interval  # noqa: E402
 
+from mjxevo.config import PHYSICS_PRESETS, fast_physics  # noqa: E402
+
 
 def test_interval_of_a_perfect_ranking_is_one():
     ref = np.arange(50.0)
     assert spearman_interval(ref, 2 * ref + 1, resamples=200) == pytest.approx((1.0, 1.0))
 
 
-def test_interval_holds_the_sample_value_and_narrows_with_more_pairs():
+def test_interval_holds_the_population_value_and_narrows_with_more_pairs():
     rng = np.random.default_rng(1)
     intervals = []
     for n in (100, 1600):
@@ -42,11 +46,6 @@ def test_difference_from_itself_is_zero_and_from_a_worse_candidate_positive():
 def test_fast_default_keeps_issue_3s_rank_correlation_in_the_committed_study(task):
     """Each fast default (less MJX's contact cap, which C MuJoCo ignores) has Spearman >= 0.9 against
     the reference in the committed 400-pair study, as issue 3 requires."""
-    import dataclasses
-    import json
-
-    from mjxevo.config import PHYSICS_PRESETS, fast_physics
-
     summary = json.loads((Path(__file__).parent.parent / "benchmarks" / "results" / f"fidelity_{task}_400_summary.json").read_text())
     assert summary["task"] == task and summary["pairs"] >= 400
     default = dataclasses.replace(fast_physics(task), max_contact_points=None)
