@@ -1,8 +1,13 @@
 """Fidelity study: fitness of random body/brain pairs under a candidate physics against the reference.
 
     python benchmarks/fidelity.py run --task rotation --physics reference --pairs 200 --out R.json
-    python benchmarks/fidelity.py run --task rotation --physics fast --engine mjx --out F.json
+    python benchmarks/fidelity.py run --task rotation --physics fast_rotation --engine mjx --out F.json
+    python benchmarks/fidelity.py run --task rotation --physics reference --pairs 400 --extend R.json --out R400.json
     python benchmarks/fidelity.py compare R.json F.json [more.json ...]
+
+--extend takes the first pairs' fitness from an earlier run of the same task, seed, physics and engine
+and simulates only the pairs after them (pairs are drawn in sequence, so the first n of a larger
+sample are the n of a smaller one).
 
 compare prints each candidate's Spearman against the reference with a 95 % paired-bootstrap interval,
 and an interval of its difference from the first candidate named (first minus this one).
@@ -58,9 +63,27 @@ def _cpu_one(job: tuple[str, np.ndarray, str, dict, float | None]) -> float:
     return float(run_episode(body, params, task, semantics("reference"), Physics(**physics), duration=duration).fitness)
 
 
+def _extended(path: Path, args: argparse.Namespace, physics: Physics) -> dict:
+    """The earlier run that --extend names, checked to be the same study as this one."""
+    if not path.is_file():
+        raise SystemExit(f"--extend {path}: no such file")
+    old = json.loads(path.read_text())
+    want = {"task": args.task, "seed": args.seed, "engine": args.engine, "physics": dataclasses.asdict(physics),
+            "duration": args.duration or semantics("reference").duration(args.task),
+            "library": [args.max_hinges, args.slack] if args.engine == "mjx" else None}
+    for key, value in want.items():
+        if old.get(key) != value:
+            raise SystemExit(f"{path}: field {key!r} is {old.get(key)!r}, this run has {value!r}")
+    if len(old["fitness"]) >= args.pairs:
+        raise SystemExit(f"{path}: has {len(old['fitness'])} pairs already, --pairs is {args.pairs}")
+    return old
+
+
 def run(args: argparse.Namespace) -> None:
     physics = PHYSICS_PRESETS[args.physics]
-    pairs = make_pairs(args.pairs, args.seed)
+    old = _extended(args.extend, args, physics) if args.extend else None
+    done = len(old["fitness"]) if old else 0
+    pairs = make_pairs(args.pairs, args.seed)[done:]
     t0 = time.perf_counter()
     if args.engine == "cpu":
         jobs = [(t, p, args.task, dataclasses.asdict(physics), args.duration) for t, p in pairs]
@@ -78,6 +101,10 @@ def run(args: argparse.Namespace) -> None:
         res = engine.evaluate(bodies, [p[None, :] for _, p in pairs], args.task, duration=args.duration)
         fitness = [float(f[0]) for f in res.fitness]
     wall = time.perf_counter() - t0
+    if old:  # wall_s stays the whole sample's simulation time; each part's is kept
+        parts = old.get("parts") or [{"pairs": done, "wall_s": old["wall_s"], "command": old.get("command"),
+                                      "host_cpus": old.get("host_cpus")}]
+        fitness, wall = old["fitness"] + fitness, old["wall_s"] + wall
     result = {
         "task": args.task,
         "physics_preset": args.physics,
@@ -92,6 +119,9 @@ def run(args: argparse.Namespace) -> None:
         **provenance(),
         "cpus": os.cpu_count(),
     }
+    if old:
+        result["parts"] = parts + [{"pairs": args.pairs - done, "wall_s": wall - old["wall_s"],
+                                    "command": result.get("command"), "host_cpus": result.get("host_cpus")}]
     write_json(args.out, result)
     print(f"{args.task} {args.physics} {args.engine}: {len(fitness)} pairs in {wall:.1f} s -> {args.out}")
 
@@ -168,6 +198,8 @@ def main() -> None:
     r.add_argument("--slack", type=float, default=0.34, help="mjx: template library, hinge slack")
     r.add_argument("--merge-below", type=int, default=None, help="mjx: engine merge_below (default: the engine's)")
     r.add_argument("--buckets", type=int, nargs="+", default=[32, 128, 256, 512, 2048], help="mjx: engine batch buckets")
+    r.add_argument("--extend", type=Path, default=None,
+                   help="an earlier run of this study with fewer pairs: keep its fitness, simulate only the rest")
     r.add_argument("--out", type=Path, required=True)
     r.set_defaults(func=run)
     c = sub.add_parser("compare")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
-from fidelity import spearman_interval  # noqa: E402
+from fidelity import main, spearman_interval  # noqa: E402
 
 from mjxevo.config import PHYSICS_PRESETS, fast_physics  # noqa: E402
 
@@ -52,3 +52,30 @@ def test_fast_default_keeps_issue_3s_rank_correlation_in_the_committed_study(tas
     rows = [r for r in summary["rows"] if PHYSICS_PRESETS[r["physics_preset"]] == default]
     assert len(rows) == 1
     assert rows[0]["spearman"] >= 0.9 and rows[0]["nonfinite"] == 0
+
+
+def _run(monkeypatch, *argv: str) -> None:
+    monkeypatch.setattr(sys, "argv", ["fidelity.py", "run", "--task", "rotation", "--duration", "0.6", "--workers", "1", *argv])
+    main()
+
+
+def test_extend_simulates_only_the_new_pairs_and_matches_one_run(tmp_path, monkeypatch):
+    small, grown, whole = tmp_path / "2.json", tmp_path / "3.json", tmp_path / "3w.json"
+    _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "2", "--out", str(small))
+    _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "3", "--extend", str(small), "--out", str(grown))
+    _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "3", "--out", str(whole))
+    g, w, s = (json.loads(p.read_text()) for p in (grown, whole, small))
+    assert g["fitness"] == w["fitness"] and g["fitness"][:2] == s["fitness"] and len(set(g["fitness"])) == 3
+    assert [part["pairs"] for part in g["parts"]] == [2, 1]
+    assert g["wall_s"] == pytest.approx(sum(part["wall_s"] for part in g["parts"]))
+
+
+def test_extend_refuses_another_study(tmp_path, monkeypatch):
+    small = tmp_path / "2.json"
+    _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "2", "--out", str(small))
+    with pytest.raises(SystemExit, match="field 'physics'"):
+        _run(monkeypatch, "--physics", "implicit3ms_floor", "--pairs", "3", "--extend", str(small), "--out", str(tmp_path / "x.json"))
+    with pytest.raises(SystemExit, match="has 2 pairs already"):
+        _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "2", "--extend", str(small), "--out", str(tmp_path / "x.json"))
+    with pytest.raises(SystemExit, match="no such file"):
+        _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "3", "--extend", str(tmp_path / "none.json"), "--out", str(tmp_path / "x.json"))
