@@ -45,9 +45,9 @@ def test_difference_from_itself_is_zero_and_from_a_worse_candidate_positive():
 @pytest.mark.parametrize("task", ["rotation", "navigation"])
 def test_fast_default_keeps_issue_3s_rank_correlation_in_the_committed_study(task):
     """Each fast default (less MJX's contact cap, which C MuJoCo ignores) has Spearman >= 0.9 against
-    the reference in the committed 400-pair study, as issue 3 requires."""
-    summary = json.loads((Path(__file__).parent.parent / "benchmarks" / "results" / f"fidelity_{task}_400_summary.json").read_text())
-    assert summary["task"] == task and summary["pairs"] >= 400
+    the reference in the committed 800-pair study, as issue 3 requires."""
+    summary = json.loads((Path(__file__).parent.parent / "benchmarks" / "results" / f"fidelity_{task}_800_summary.json").read_text())
+    assert summary["task"] == task and summary["pairs"] >= 800
     default = dataclasses.replace(fast_physics(task), max_contact_points=None)
     rows = [r for r in summary["rows"] if PHYSICS_PRESETS[r["physics_preset"]] == default]
     assert len(rows) == 1
