@@ -63,30 +63,39 @@ def _cpu_one(job: tuple[str, np.ndarray, str, dict, float | None]) -> float:
     return float(run_episode(body, params, task, semantics("reference"), Physics(**physics), duration=duration).fitness)
 
 
-def _extended(path: Path, args: argparse.Namespace, physics: Physics) -> dict:
+def _study(args: argparse.Namespace, physics: Physics) -> dict:
+    """The fields that make two runs one study: a run may --extend only a run with the same."""
+    return {"task": args.task, "seed": args.seed, "engine": args.engine, "physics": dataclasses.asdict(physics),
+            "duration": args.duration or semantics("reference").duration(args.task),
+            "library": [args.max_hinges, args.slack] if args.engine == "mjx" else None}
+
+
+def _extended(path: Path, study: dict, pairs: int) -> dict:
     """The earlier run that --extend names, checked to be the same study as this one."""
     if not path.is_file():
         raise SystemExit(f"--extend {path}: no such file")
     old = json.loads(path.read_text())
-    want = {"task": args.task, "seed": args.seed, "engine": args.engine, "physics": dataclasses.asdict(physics),
-            "duration": args.duration or semantics("reference").duration(args.task),
-            "library": [args.max_hinges, args.slack] if args.engine == "mjx" else None}
-    for key, value in want.items():
+    for key, value in study.items():
         if old.get(key) != value:
             raise SystemExit(f"{path}: field {key!r} is {old.get(key)!r}, this run has {value!r}")
-    if len(old["fitness"]) >= args.pairs:
-        raise SystemExit(f"{path}: has {len(old['fitness'])} pairs already, --pairs is {args.pairs}")
+    if len(old["fitness"]) >= pairs:
+        raise SystemExit(f"{path}: has {len(old['fitness'])} pairs already, --pairs is {pairs}")
     return old
+
+
+def _part(run: dict, pairs: int, wall_s: float) -> dict:
+    return {"pairs": pairs, "wall_s": wall_s, "command": run.get("command"), "host_cpus": run.get("host_cpus")}
 
 
 def run(args: argparse.Namespace) -> None:
     physics = PHYSICS_PRESETS[args.physics]
-    old = _extended(args.extend, args, physics) if args.extend else None
+    study = _study(args, physics)
+    old = _extended(args.extend, study, args.pairs) if args.extend else None
     done = len(old["fitness"]) if old else 0
     pairs = make_pairs(args.pairs, args.seed)[done:]
     t0 = time.perf_counter()
     if args.engine == "cpu":
-        jobs = [(t, p, args.task, dataclasses.asdict(physics), args.duration) for t, p in pairs]
+        jobs = [(t, p, args.task, study["physics"], args.duration) for t, p in pairs]
         with ProcessPoolExecutor(args.workers or os.cpu_count()) as pool:
             fitness = list(pool.map(_cpu_one, jobs, chunksize=1))
     else:
@@ -101,29 +110,19 @@ def run(args: argparse.Namespace) -> None:
         res = engine.evaluate(bodies, [p[None, :] for _, p in pairs], args.task, duration=args.duration)
         fitness = [float(f[0]) for f in res.fitness]
     wall = time.perf_counter() - t0
-    if old:  # wall_s stays the whole sample's simulation time; each part's is kept
-        parts = old.get("parts") or [{"pairs": done, "wall_s": old["wall_s"], "command": old.get("command"),
-                                      "host_cpus": old.get("host_cpus")}]
-        fitness, wall = old["fitness"] + fitness, old["wall_s"] + wall
     result = {
-        "task": args.task,
+        **study,
         "physics_preset": args.physics,
-        "physics": dataclasses.asdict(physics),
-        "engine": args.engine,
         "pairs": args.pairs,
-        "seed": args.seed,
-        "duration": args.duration or semantics("reference").duration(args.task),
-        "library": [args.max_hinges, args.slack] if args.engine == "mjx" else None,
-        "fitness": fitness,
-        "wall_s": wall,
+        "fitness": (old["fitness"] if old else []) + fitness,
+        "wall_s": (old["wall_s"] if old else 0.0) + wall,  # the whole sample's simulation time
         **provenance(),
         "cpus": os.cpu_count(),
     }
-    if old:
-        result["parts"] = parts + [{"pairs": args.pairs - done, "wall_s": wall - old["wall_s"],
-                                    "command": result.get("command"), "host_cpus": result.get("host_cpus")}]
+    if old:  # and each part's
+        result["parts"] = (old.get("parts") or [_part(old, done, old["wall_s"])]) + [_part(result, args.pairs - done, wall)]
     write_json(args.out, result)
-    print(f"{args.task} {args.physics} {args.engine}: {len(fitness)} pairs in {wall:.1f} s -> {args.out}")
+    print(f"{args.task} {args.physics} {args.engine}: {args.pairs} pairs in {result['wall_s']:.1f} s -> {args.out}")
 
 
 def _spearman(a: np.ndarray, b: np.ndarray) -> float:

@@ -152,11 +152,11 @@ PHYSICS_PRESETS["implicit4ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS
 PHYSICS_PRESETS["implicit1ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit1ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 PHYSICS_PRESETS["implicit05ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit05ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 # The fast defaults, per task, chosen by the fidelity study (README, benchmarks/results/fidelity_*.json):
-# fitness keeps Spearman >= 0.9 against the reference on 400 random body/brain pairs (C MuJoCo,
+# fitness keeps Spearman >= 0.9 against the reference on 800 random body/brain pairs (C MuJoCo,
 # which has no cap; tests/test_fidelity.py), with the lossless contact cap above. Navigation (60 s,
 # steering) is far more sensitive than rotation: its 1 ms passed on the first 200 pairs (0.901) but
-# not on 400 (0.890), and of 0.5-2 ms only 0.5 ms passes on 400 (0.918). Rotation keeps 4 ms, the
-# largest that passed on 200 and 400 (5 ms: 0.880 on 200, 0.905 on 400).
+# not on 400 (0.890) or 800 (0.898); of 0.5-2 ms only 0.5 ms passes (0.918 on 400, 0.921 on 800).
+# Rotation keeps 4 ms (0.929 on 800); 5 ms fails on 200 and 800 (0.880, 0.899).
 PHYSICS_PRESETS["fast_rotation"] = PHYSICS_PRESETS["implicit4ms_floor_mcp64"]
 PHYSICS_PRESETS["fast_navigation"] = PHYSICS_PRESETS["implicit05ms_floor_mcp64"]
 
