@@ -4,6 +4,7 @@
     python benchmarks/fidelity.py run --task rotation --physics fast_rotation --engine mjx --out F.json
     python benchmarks/fidelity.py run --task rotation --physics reference --pairs 400 --extend R.json --out R400.json
     python benchmarks/fidelity.py compare R.json F.json [more.json ...]
+    python benchmarks/fidelity.py compare R400.json F200.json --pairs 200   # the first 200 pairs of each
 
 --extend takes the first pairs' fitness from an earlier run of the same task, seed, physics and engine
 and simulates only the pairs after them (pairs are drawn in sequence, so the first n of a larger
@@ -150,6 +151,10 @@ def spearman_interval(ref: np.ndarray, cand: np.ndarray, base: np.ndarray | None
 def compare(args: argparse.Namespace) -> None:
     ref = json.loads(Path(args.reference).read_text())
     f0 = np.array(ref["fitness"])
+    if args.pairs is not None:  # the first pairs of each: pairs are drawn in sequence
+        if not 1 <= args.pairs <= len(f0):
+            raise SystemExit(f"--pairs {args.pairs}: the reference {args.reference} has {len(f0)} pairs")
+        f0 = f0[: args.pairs]
     print(f"reference: {args.reference} ({ref['task']}, {ref['physics_preset']}, {ref['engine']}, n={len(f0)})")
     print(f"{'candidate':40s} {'spearman':>9s} {'95% interval':>15s} {'vs first':>17s} "
           f"{'median|d|':>10s} {'ref |f| med':>11s} {'nonfinite':>9s} {'wall s':>8s}")
@@ -204,6 +209,7 @@ def main() -> None:
     c = sub.add_parser("compare")
     c.add_argument("reference")
     c.add_argument("candidates", nargs="+")
+    c.add_argument("--pairs", type=int, default=None, help="compare only the first N pairs (default: all of the reference's)")
     c.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples of the 95 %% intervals")
     c.add_argument("--out", type=Path)
     c.set_defaults(func=compare)

@@ -141,6 +141,18 @@ PHYSICS_PRESETS: dict[str, Physics] = {
     "implicit08ms_floor": Physics(integrator="implicitfast", timestep=0.0008, iterations=4, ls_iterations=4, self_collision=False),
     "implicit2ms_floor_it20": Physics(integrator="implicitfast", timestep=0.002, iterations=20, ls_iterations=20, self_collision=False),
     "rk4_2ms_floor": Physics(integrator="RK4", timestep=0.002, iterations=4, ls_iterations=4, self_collision=False),
+    # Session 23: which of implicit05ms_full's differences from implicit05ms_floor (self-collision,
+    # the Newton cap, the line-search cap) moves navigation's Spearman; the cap does (README).
+    "implicit05ms": Physics(integrator="implicitfast", timestep=0.0005, iterations=4, ls_iterations=4),
+    "implicit05ms_floor_it100": Physics(integrator="implicitfast", timestep=0.0005, self_collision=False),
+    "implicit1ms": Physics(integrator="implicitfast", timestep=0.001, iterations=4, ls_iterations=4),
+    "implicit1ms_full": Physics(integrator="implicitfast", timestep=0.001),
+    "implicit08ms_floor_it100": Physics(integrator="implicitfast", timestep=0.0008, self_collision=False),
+    "implicit5ms_floor_it100": Physics(integrator="implicitfast", timestep=0.005, self_collision=False),
+    "implicit4ms_floor_it100": Physics(integrator="implicitfast", timestep=0.004, self_collision=False),
+    "implicit05ms_floor_ls10": Physics(integrator="implicitfast", timestep=0.0005, iterations=4, ls_iterations=10, self_collision=False),
+    "implicit05ms_floor_it10_ls4": Physics(integrator="implicitfast", timestep=0.0005, iterations=10, ls_iterations=4, self_collision=False),
+    "implicit05ms_floor_it10": Physics(integrator="implicitfast", timestep=0.0005, iterations=10, ls_iterations=10, self_collision=False),
     "implicit5ms_floor_mcp12": Physics(integrator="implicitfast", timestep=0.005, iterations=4, ls_iterations=4, self_collision=False, max_contact_points=12),
 }
 # MJX keeps the FAST_CONTACT_CAP deepest robot-floor contacts (of 4 per box, most of them far from the
@@ -151,12 +163,15 @@ FAST_CONTACT_CAP = 64
 PHYSICS_PRESETS["implicit4ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit4ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 PHYSICS_PRESETS["implicit1ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit1ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 PHYSICS_PRESETS["implicit05ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit05ms_floor"], max_contact_points=FAST_CONTACT_CAP)
+PHYSICS_PRESETS["implicit05ms_floor_it10_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit05ms_floor_it10"], max_contact_points=FAST_CONTACT_CAP)
 # The fast defaults, per task, chosen by the fidelity study (README, benchmarks/results/fidelity_*.json):
 # fitness keeps Spearman >= 0.9 against the reference on 800 random body/brain pairs (C MuJoCo,
 # which has no cap; tests/test_fidelity.py), with the lossless contact cap above. Navigation (60 s,
 # steering) is far more sensitive than rotation: its 1 ms passed on the first 200 pairs (0.901) but
 # not on 400 (0.890) or 800 (0.898); of 0.5-2 ms only 0.5 ms passes (0.918 on 400, 0.921 on 800).
-# Rotation keeps 4 ms (0.929 on 800); 5 ms fails on 200 and 800 (0.880, 0.899).
+# Rotation keeps 4 ms (0.929 on 800); 5 ms fails on 200 and 800 (0.880, 0.899). A Newton cap of 10
+# instead of 4 gives navigation 0.934 on 800 (interval [0.909, 0.954]), not established as better
+# than 0.921 and of unmeasured GPU cost: implicit05ms_floor_it10_mcp64, not the default (README).
 PHYSICS_PRESETS["fast_rotation"] = PHYSICS_PRESETS["implicit4ms_floor_mcp64"]
 PHYSICS_PRESETS["fast_navigation"] = PHYSICS_PRESETS["implicit05ms_floor_mcp64"]
 

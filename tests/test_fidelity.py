@@ -79,3 +79,26 @@ def test_extend_refuses_another_study(tmp_path, monkeypatch):
         _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "2", "--extend", str(small), "--out", str(tmp_path / "x.json"))
     with pytest.raises(SystemExit, match="no such file"):
         _run(monkeypatch, "--physics", "fast_rotation", "--pairs", "3", "--extend", str(tmp_path / "none.json"), "--out", str(tmp_path / "x.json"))
+
+
+def test_compare_on_the_first_pairs(tmp_path, monkeypatch):
+    """--pairs N ranks only the first N pairs of the reference and of each candidate."""
+    def write(name, fitness):
+        path = tmp_path / name
+        path.write_text(json.dumps({"task": "navigation", "seed": 0, "physics_preset": name[:-5], "engine": "cpu",
+                                    "fitness": fitness, "wall_s": 1.0}))
+        return str(path)
+
+    ref = write("reference.json", [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    cand = write("implicit1ms_floor.json", [1.0, 2.0, 3.0, 4.0, 6.0, 5.0, 9.0])  # agrees on the first 4, not after
+    out = tmp_path / "summary.json"
+    monkeypatch.setattr(sys, "argv", ["fidelity.py", "compare", ref, cand, "--pairs", "4", "--resamples", "50", "--out", str(out)])
+    main()
+    summary = json.loads(out.read_text())
+    assert summary["pairs"] == 4 and summary["rows"][0]["spearman"] == pytest.approx(1.0)
+    monkeypatch.setattr(sys, "argv", ["fidelity.py", "compare", ref, cand, "--resamples", "50", "--out", str(out)])
+    main()
+    assert json.loads(out.read_text())["rows"][0]["spearman"] < 1.0
+    monkeypatch.setattr(sys, "argv", ["fidelity.py", "compare", ref, cand, "--pairs", "7"])
+    with pytest.raises(SystemExit, match="has 6 pairs"):
+        main()

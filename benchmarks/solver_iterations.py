@@ -1,0 +1,109 @@
+"""Newton iterations a physics step takes in C MuJoCo, per episode and as the most over a batch.
+
+    python benchmarks/solver_iterations.py --task navigation --physics implicit05ms_floor implicit05ms_floor_it10 \
+        --episodes 48 --duration 4 --out iters.json
+
+On a GPU, MuJoCo Warp runs the solver as one conditional CUDA-graph loop for the whole batch
+(`wp.capture_while`): a step costs as many solver iterations as its slowest episode needs, up to
+`physics.iterations`. The per-step maximum over a batch of C MuJoCo episodes estimates that count
+(float64 here, float32 there, so only roughly), and with `benchmarks/warp_launches.py`'s counts the
+graph nodes a step: outside + per_iteration * iterations + memory operations.
+
+The episodes are the fidelity study's first pairs (`fidelity.make_pairs`, same seed), simulated by the
+CPU runner, whose mj_step is wrapped to step one step at a time and read `solver_niter` after each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from unittest import mock
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fidelity import make_pairs  # noqa: E402
+from provenance import provenance, write_json  # noqa: E402
+
+from mjxevo.body import develop  # noqa: E402
+from mjxevo.body import genotype as G  # noqa: E402
+from mjxevo.config import PHYSICS_PRESETS, semantics  # noqa: E402
+from mjxevo.sim import cpu  # noqa: E402
+
+LAUNCHES = Path(__file__).parent / "results" / "warp_launches_navigation_cpu.json"
+
+
+class _CountingMujoco:
+    """The `mujoco` module as the CPU runner sees it, with mj_step stepping one step at a time and
+    recording each step's solver iterations."""
+
+    def __init__(self, seen: list[int]) -> None:
+        self.seen = seen
+
+    def __getattr__(self, name: str):
+        return getattr(mujoco, name)
+
+    def mj_step(self, m: mujoco.MjModel, d: mujoco.MjData, nstep: int = 1) -> None:
+        for _ in range(nstep):
+            mujoco.mj_step(m, d)
+            self.seen.append(int(d.solver_niter[0]))
+
+
+def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, duration: float | None) -> np.ndarray:
+    """Solver iterations of every physics step of one CPU episode."""
+    seen: list[int] = []
+    with mock.patch.object(cpu, "mujoco", _CountingMujoco(seen)):
+        cpu.run_episode(develop(G.deserialize(text)), params, task, semantics("reference"), PHYSICS_PRESETS[preset], duration=duration)
+    return np.asarray(seen, dtype=np.int64)
+
+
+def summarize(per_episode: list[np.ndarray], cap: int, launches: dict | None) -> dict:
+    steps = min(len(x) for x in per_episode)  # episodes end together unless one diverged
+    batch = np.stack([x[:steps] for x in per_episode])
+    most = batch.max(axis=0)
+    every = np.concatenate(per_episode)
+    out = {
+        "steps_per_episode": steps,
+        "mean": float(every.mean()),
+        "percentiles_50_90_99": np.percentile(every, [50, 90, 99]).tolist(),
+        "max": int(every.max()),
+        "at_cap_fraction": float((every >= cap).mean()),
+        "batch_max_mean": float(most.mean()),
+        "batch_max_percentiles_50_90_99": np.percentile(most, [50, 90, 99]).tolist(),
+        "batch_max_histogram": {int(k): int(v) for k, v in zip(*np.unique(most, return_counts=True))},
+    }
+    if launches is not None:
+        out["warp_nodes_per_step_estimate"] = (launches["launches_outside_solver_loop"] + launches["memsets_and_copies_per_step"]
+                                               + launches["launches_per_solver_iteration"] * out["batch_max_mean"])
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", choices=["navigation", "rotation"], default="navigation")
+    p.add_argument("--physics", nargs="+", choices=sorted(PHYSICS_PRESETS), required=True)
+    p.add_argument("--episodes", type=int, default=48, help="the batch: the fidelity study's first pairs")
+    p.add_argument("--duration", type=float, default=4.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True)
+    a = p.parse_args()
+    if a.episodes < 1 or not a.duration > 0:
+        p.error("--episodes must be >= 1 and --duration > 0")
+    launches = json.loads(LAUNCHES.read_text())["rows"][0] if LAUNCHES.is_file() else None
+    pairs = make_pairs(a.episodes, a.seed)
+    rows = []
+    for preset in a.physics:
+        per = [episode_iterations(t, q, a.task, preset, a.duration) for t, q in pairs]
+        row = {"physics_preset": preset, "iterations_cap": PHYSICS_PRESETS[preset].iterations,
+               **summarize(per, PHYSICS_PRESETS[preset].iterations, launches)}
+        rows.append(row)
+        print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}, at cap {row['at_cap_fraction']:.4f}", flush=True)
+    write_json(a.out, {**provenance(), "task": a.task, "episodes": a.episodes, "duration": a.duration, "seed": a.seed,
+                       "warp_launches": str(LAUNCHES.relative_to(Path(__file__).parent.parent)) if launches else None, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
