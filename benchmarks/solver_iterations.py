@@ -10,7 +10,8 @@ On a GPU, MuJoCo Warp runs the solver as one conditional CUDA-graph loop for the
 graph nodes a step: outside + per_iteration * iterations + memory operations.
 
 The episodes are the fidelity study's first pairs (`fidelity.make_pairs`, same seed), simulated by the
-CPU runner, whose mj_step is wrapped to step one step at a time and read `solver_niter` after each.
+CPU runner, whose mj_step is wrapped to step one step at a time and read `solver_niter` after each
+(under RK4, its last stage's).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from unittest import mock
 from pathlib import Path
+from unittest import mock
 
 import mujoco
 import numpy as np

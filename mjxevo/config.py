@@ -148,6 +148,8 @@ PHYSICS_PRESETS: dict[str, Physics] = {
     "implicit1ms": Physics(integrator="implicitfast", timestep=0.001, iterations=4, ls_iterations=4),
     "implicit1ms_full": Physics(integrator="implicitfast", timestep=0.001),
     "implicit08ms_floor_it100": Physics(integrator="implicitfast", timestep=0.0008, self_collision=False),
+    # The reference with a 100x tighter solver tolerance: how far chaos alone moves the ranks (0.973, README).
+    "reference_tol1e-10": Physics(tolerance=1e-10),
     "implicit5ms_floor_it100": Physics(integrator="implicitfast", timestep=0.005, self_collision=False),
     "implicit4ms_floor_it100": Physics(integrator="implicitfast", timestep=0.004, self_collision=False),
     "implicit05ms_floor_ls10": Physics(integrator="implicitfast", timestep=0.0005, iterations=4, ls_iterations=10, self_collision=False),
@@ -171,7 +173,7 @@ PHYSICS_PRESETS["implicit05ms_floor_it10_mcp64"] = dataclasses.replace(PHYSICS_P
 # not on 400 (0.890) or 800 (0.898); of 0.5-2 ms only 0.5 ms passes (0.918 on 400, 0.921 on 800).
 # Rotation keeps 4 ms (0.929 on 800); 5 ms fails on 200 and 800 (0.880, 0.899). A Newton cap of 10
 # instead of 4 gives navigation 0.934 on 800 (interval [0.909, 0.954]), not established as better
-# than 0.921 and of unmeasured GPU cost: implicit05ms_floor_it10_mcp64, not the default (README).
+# than 0.921, at an estimated +7 % a GPU step: implicit05ms_floor_it10_mcp64, not the default (README).
 PHYSICS_PRESETS["fast_rotation"] = PHYSICS_PRESETS["implicit4ms_floor_mcp64"]
 PHYSICS_PRESETS["fast_navigation"] = PHYSICS_PRESETS["implicit05ms_floor_mcp64"]
 
