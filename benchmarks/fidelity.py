@@ -152,7 +152,9 @@ def compare(args: argparse.Namespace) -> None:
     ref = json.loads(Path(args.reference).read_text())
     f0 = np.array(ref["fitness"])
     if args.pairs is not None:  # the first pairs of each: pairs are drawn in sequence
-        if not 1 <= args.pairs <= len(f0):
+        if args.pairs < 1:
+            raise SystemExit(f"--pairs {args.pairs}: must be at least 1")
+        if args.pairs > len(f0):
             raise SystemExit(f"--pairs {args.pairs}: the reference {args.reference} has {len(f0)} pairs")
         f0 = f0[: args.pairs]
     print(f"reference: {args.reference} ({ref['task']}, {ref['physics_preset']}, {ref['engine']}, n={len(f0)})")
@@ -164,7 +166,7 @@ def compare(args: argparse.Namespace) -> None:
         if c["task"] != ref["task"] or c["seed"] != ref["seed"]:
             raise SystemExit(f"{path}: task/seed differ from the reference")
         if len(c["fitness"]) < len(f0):
-            raise SystemExit(f"{path}: {len(c['fitness'])} pairs, the reference has {len(f0)}")
+            raise SystemExit(f"{path}: {len(c['fitness'])} pairs, {len(f0)} are compared")
         cands.append((path, c, np.array(c["fitness"])[: len(f0)]))
     first = cands[0][2]
     rows = []

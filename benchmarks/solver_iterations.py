@@ -33,6 +33,7 @@ from mjxevo.body import develop  # noqa: E402
 from mjxevo.body import genotype as G  # noqa: E402
 from mjxevo.config import PHYSICS_PRESETS, semantics  # noqa: E402
 from mjxevo.sim import cpu  # noqa: E402
+from mjxevo.sim.timing import episode_schedule  # noqa: E402
 
 LAUNCHES = Path(__file__).parent / "results" / "warp_launches_navigation_cpu.json"
 
@@ -61,17 +62,23 @@ def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, du
     return np.asarray(seen, dtype=np.int64)
 
 
-def summarize(per_episode: list[np.ndarray], cap: int, launches: dict | None) -> dict:
-    steps = min(len(x) for x in per_episode)  # episodes end together unless one diverged
-    batch = np.stack([x[:steps] for x in per_episode])
+def summarize(per_episode: list[np.ndarray], steps: int, cap: int, launches: dict | None) -> dict:
+    """Statistics over the episodes that took exactly `steps` steps, so that their steps line up in
+    time; one that diverged (shorter) or was reset (its re-run steps counted too) is left out."""
+    kept = [x for x in per_episode if len(x) == steps]
+    if not kept:
+        raise ValueError(f"no episode took the schedule's {steps} steps: each diverged or was reset")
+    batch = np.stack(kept)
     most = batch.max(axis=0)
-    every = np.concatenate(per_episode)
     out = {
         "steps_per_episode": steps,
-        "mean": float(every.mean()),
-        "percentiles_50_90_99": np.percentile(every, [50, 90, 99]).tolist(),
-        "max": int(every.max()),
-        "at_cap_fraction": float((every >= cap).mean()),
+        "episodes_kept": len(kept),
+        "episodes_left_out": len(per_episode) - len(kept),
+        "mean": float(batch.mean()),
+        "percentiles_50_90_99": np.percentile(batch, [50, 90, 99]).tolist(),
+        "max": int(batch.max()),
+        "histogram": {int(k): int(v) for k, v in zip(*np.unique(batch, return_counts=True))},
+        "at_cap_fraction": float((batch >= cap).mean()),
         "batch_max_mean": float(most.mean()),
         "batch_max_percentiles_50_90_99": np.percentile(most, [50, 90, 99]).tolist(),
         "batch_max_histogram": {int(k): int(v) for k, v in zip(*np.unique(most, return_counts=True))},
@@ -97,9 +104,10 @@ def main() -> None:
     pairs = make_pairs(a.episodes, a.seed)
     rows = []
     for preset in a.physics:
+        physics = PHYSICS_PRESETS[preset]
         per = [episode_iterations(t, q, a.task, preset, a.duration) for t, q in pairs]
-        row = {"physics_preset": preset, "iterations_cap": PHYSICS_PRESETS[preset].iterations,
-               **summarize(per, PHYSICS_PRESETS[preset].iterations, launches)}
+        steps = episode_schedule(a.duration, physics.timestep).num_steps
+        row = {"physics_preset": preset, "iterations_cap": physics.iterations, **summarize(per, steps, physics.iterations, launches)}
         rows.append(row)
         print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}, at cap {row['at_cap_fraction']:.4f}", flush=True)
     write_json(a.out, {**provenance(), "task": a.task, "episodes": a.episodes, "duration": a.duration, "seed": a.seed,

@@ -99,6 +99,9 @@ def test_compare_on_the_first_pairs(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["fidelity.py", "compare", ref, cand, "--resamples", "50", "--out", str(out)])
     main()
     assert json.loads(out.read_text())["rows"][0]["spearman"] < 1.0
-    monkeypatch.setattr(sys, "argv", ["fidelity.py", "compare", ref, cand, "--pairs", "7"])
-    with pytest.raises(SystemExit, match="has 6 pairs"):
-        main()
+    short = write("implicit2ms_floor.json", [1.0, 2.0, 3.0])
+    for argv, message in ((["--pairs", "7"], "has 6 pairs"), (["--pairs", "0"], "must be at least 1"),
+                          ([short, "--pairs", "4"], "3 pairs, 4 are compared")):
+        monkeypatch.setattr(sys, "argv", ["fidelity.py", "compare", ref, cand, *argv])
+        with pytest.raises(SystemExit, match=message):
+            main()

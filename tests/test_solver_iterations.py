@@ -17,15 +17,18 @@ from mjxevo.sim.timing import episode_schedule  # noqa: E402
 
 
 def test_summary_of_a_hand_made_batch():
-    per = [np.array([1, 1, 4, 2]), np.array([2, 1, 1, 1, 3])]  # the second is one step longer: cut to 4
-    s = summarize(per, cap=4, launches={"launches_outside_solver_loop": 76, "memsets_and_copies_per_step": 20,
-                                         "launches_per_solver_iteration": 10})
-    assert s["steps_per_episode"] == 4
+    per = [np.array([1, 1, 4, 2]), np.array([2, 1, 1, 1, 3]), np.array([2, 1, 1, 0])]  # the second is reset: left out
+    s = summarize(per, steps=4, cap=4, launches={"launches_outside_solver_loop": 76, "memsets_and_copies_per_step": 20,
+                                                  "launches_per_solver_iteration": 10})
+    assert (s["episodes_kept"], s["episodes_left_out"]) == (2, 1)
     assert s["batch_max_histogram"] == {1: 1, 2: 2, 4: 1}  # per-step max: 2, 1, 4, 2
     assert s["batch_max_mean"] == pytest.approx(2.25)
-    assert s["mean"] == pytest.approx(16 / 9) and s["max"] == 4
-    assert s["at_cap_fraction"] == pytest.approx(1 / 9)
+    assert s["histogram"] == {0: 1, 1: 4, 2: 2, 4: 1}
+    assert s["mean"] == pytest.approx(12 / 8) and s["max"] == 4
+    assert s["at_cap_fraction"] == pytest.approx(1 / 8)
     assert s["warp_nodes_per_step_estimate"] == pytest.approx(96 + 22.5)
+    with pytest.raises(ValueError, match="no episode took the schedule's 5 steps"):
+        summarize(per[:1], steps=5, cap=4, launches=None)
 
 
 def test_an_episode_counts_every_step_within_the_cap():
@@ -33,4 +36,4 @@ def test_an_episode_counts_every_step_within_the_cap():
     preset, duration = "fast_rotation", 0.6
     iters = episode_iterations(text, params, "rotation", preset, duration)
     assert len(iters) == episode_schedule(duration, PHYSICS_PRESETS[preset].timestep).num_steps
-    assert iters.min() >= 1 and iters.max() <= PHYSICS_PRESETS[preset].iterations
+    assert iters.min() >= 0 and 1 <= iters.max() <= PHYSICS_PRESETS[preset].iterations  # 0: a step with no constraint to solve
