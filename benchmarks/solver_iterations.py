@@ -6,8 +6,8 @@
 On a GPU, MuJoCo Warp runs the solver as one conditional CUDA-graph loop for the whole batch
 (`wp.capture_while`): a step costs as many solver iterations as its slowest episode needs, up to
 `physics.iterations`. The per-step maximum over a batch of C MuJoCo episodes estimates that count
-(float64 here, float32 there, so only roughly), and with `benchmarks/warp_launches.py`'s counts the
-graph nodes a step: outside + per_iteration * iterations + memory operations.
+(float64 here, float32 there, so only roughly), and with `benchmarks/warp_launches.py`'s counts for
+the task (its 19-hinge template) the graph nodes a step: outside + per_iteration * iterations + memory operations.
 
 The episodes are the fidelity study's first pairs (`fidelity.make_pairs`, same seed), simulated by the
 CPU runner, whose mj_step is wrapped to step one step at a time and read `solver_niter` after each
@@ -35,7 +35,19 @@ from mjxevo.config import PHYSICS_PRESETS, semantics  # noqa: E402
 from mjxevo.sim import cpu  # noqa: E402
 from mjxevo.sim.timing import episode_schedule  # noqa: E402
 
-LAUNCHES = Path(__file__).parent / "results" / "warp_launches_navigation_cpu.json"
+RESULTS = Path(__file__).parent / "results"
+LAUNCH_TEMPLATE = 1  # the GPU library's 19-hinge template, the paper run's largest group
+
+
+def _launches(task: str) -> tuple[Path, dict | None]:
+    """warp_launches.py's counts for the task's LAUNCH_TEMPLATE, where that result exists."""
+    path = RESULTS / f"warp_launches_{task}_cpu.json"
+    rows = json.loads(path.read_text())["rows"] if path.is_file() else []
+    return path, next((r for r in rows if r["template"] == LAUNCH_TEMPLATE), None)
+
+
+def _histogram(x: np.ndarray) -> dict[int, int]:
+    return {int(k): int(v) for k, v in zip(*np.unique(x, return_counts=True))}
 
 
 class _CountingMujoco:
@@ -77,11 +89,11 @@ def summarize(per_episode: list[np.ndarray], steps: int, cap: int, launches: dic
         "mean": float(batch.mean()),
         "percentiles_50_90_99": np.percentile(batch, [50, 90, 99]).tolist(),
         "max": int(batch.max()),
-        "histogram": {int(k): int(v) for k, v in zip(*np.unique(batch, return_counts=True))},
+        "histogram": _histogram(batch),
         "at_cap_fraction": float((batch >= cap).mean()),
         "batch_max_mean": float(most.mean()),
         "batch_max_percentiles_50_90_99": np.percentile(most, [50, 90, 99]).tolist(),
-        "batch_max_histogram": {int(k): int(v) for k, v in zip(*np.unique(most, return_counts=True))},
+        "batch_max_histogram": _histogram(most),
     }
     if launches is not None:
         out["warp_nodes_per_step_estimate"] = (launches["launches_outside_solver_loop"] + launches["memsets_and_copies_per_step"]
@@ -100,7 +112,7 @@ def main() -> None:
     a = p.parse_args()
     if a.episodes < 1 or not a.duration > 0:
         p.error("--episodes must be >= 1 and --duration > 0")
-    launches = json.loads(LAUNCHES.read_text())["rows"][0] if LAUNCHES.is_file() else None
+    launches_path, launches = _launches(a.task)
     pairs = make_pairs(a.episodes, a.seed)
     rows = []
     for preset in a.physics:
@@ -111,7 +123,8 @@ def main() -> None:
         rows.append(row)
         print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}, at cap {row['at_cap_fraction']:.4f}", flush=True)
     write_json(a.out, {**provenance(), "task": a.task, "episodes": a.episodes, "duration": a.duration, "seed": a.seed,
-                       "warp_launches": str(LAUNCHES.relative_to(Path(__file__).parent.parent)) if launches else None, "rows": rows})
+                       "warp_launches": f"{launches_path.relative_to(RESULTS.parent.parent)}, template {LAUNCH_TEMPLATE}" if launches else None,
+                       "rows": rows})
 
 
 if __name__ == "__main__":
