@@ -12,12 +12,19 @@ the task (its 19-hinge template) the graph nodes a step: outside + per_iteration
 The episodes are the fidelity study's first pairs (`fidelity.make_pairs`, same seed), simulated by the
 CPU runner, whose mj_step is wrapped to step one step at a time and read `solver_niter` after each
 (under RK4, its last stage's).
+
+`--impl warp-cpu` steps the same episodes on MuJoCo Warp instead (float32, Warp's CPU device, one world
+an episode; about 10 ms a step here): the CPU runner's controller and schedule drive it, its state is
+copied back into the runner's MjData between calls (`get_data_into`), and the clock is kept in float64
+as C MuJoCo adds it, so the runner's time checks hold. A non-finite Warp state counts as MuJoCo's
+bad-state reset (the episode is then left out of the summary, as a reset C episode is).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import sys
 from pathlib import Path
 from unittest import mock
@@ -66,10 +73,44 @@ class _CountingMujoco:
             self.seen.append(int(d.solver_niter[0]))
 
 
-def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, duration: float | None) -> np.ndarray:
-    """Solver iterations of every physics step of one CPU episode."""
+class _WarpMujoco(_CountingMujoco):
+    """The same, stepping each episode's MjData on MuJoCo Warp (one world, Warp's CPU device)."""
+
+    def __init__(self, seen: list[int]) -> None:
+        super().__init__(seen)
+        import warp as wp
+        from mujoco.mjx.third_party import mujoco_warp as mjw
+
+        wp.config.quiet = True
+        self.wp, self.mjw, self.warp = wp, mjw, None
+
+    def mj_step(self, m: mujoco.MjModel, d: mujoco.MjData, nstep: int = 1) -> None:
+        wp, mjw = self.wp, self.mjw
+        with wp.ScopedDevice("cpu"):
+            if self.warp is None:  # rollout.warp_data's room: 64 contacts, 4 rows each, 2 per joint
+                contacts = 64
+                self.warp = (mjw.put_model(m), mjw.put_data(m, d, nworld=1, nconmax=contacts, njmax=4 * contacts + 2 * m.njnt),
+                             float(d.time))
+            wm, wd, t = self.warp
+            wd.ctrl.assign(d.ctrl[None].astype(np.float32))
+            for _ in range(nstep):
+                mjw.step(wm, wd)
+                t += m.opt.timestep  # float64, as mj_step adds it
+                self.seen.append(int(wd.solver_niter.numpy()[0]))
+            mjw.get_data_into(d, m, wd)
+        d.time = t
+        self.warp = (wm, wd, t)
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1  # the runner's bad state: see the docstring
+            self.warp = None
+
+
+def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, duration: float | None,
+                       impl: str = "c") -> np.ndarray:
+    """Solver iterations of every physics step of one CPU episode, on C MuJoCo or (`warp-cpu`) MuJoCo Warp."""
     seen: list[int] = []
-    with mock.patch.object(cpu, "mujoco", _CountingMujoco(seen)):
+    shim = {"c": _CountingMujoco, "warp-cpu": _WarpMujoco}[impl](seen)
+    with mock.patch.object(cpu, "mujoco", shim):
         cpu.run_episode(develop(G.deserialize(text)), params, task, semantics("reference"), PHYSICS_PRESETS[preset], duration=duration)
     return np.asarray(seen, dtype=np.int64)
 
@@ -108,21 +149,28 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=48, help="the batch: the fidelity study's first pairs")
     p.add_argument("--duration", type=float, default=4.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--impl", choices=["c", "warp-cpu"], default="c", help="C MuJoCo (float64) or MuJoCo Warp on Warp's CPU device (float32)")
+    p.add_argument("--workers", type=int, default=1, help="processes, one episode each at a time")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
-    if a.episodes < 1 or not a.duration > 0:
-        p.error("--episodes must be >= 1 and --duration > 0")
+    if a.episodes < 1 or not a.duration > 0 or a.workers < 1:
+        p.error("--episodes and --workers must be >= 1 and --duration > 0")
     launches_path, launches = _launches(a.task)
     pairs = make_pairs(a.episodes, a.seed)
     rows = []
     for preset in a.physics:
         physics = PHYSICS_PRESETS[preset]
-        per = [episode_iterations(t, q, a.task, preset, a.duration) for t, q in pairs]
+        jobs = [(t, q, a.task, preset, a.duration, a.impl) for t, q in pairs]
+        if a.workers > 1:
+            with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
+                per = pool.starmap(episode_iterations, jobs)
+        else:
+            per = [episode_iterations(*j) for j in jobs]
         steps = episode_schedule(a.duration, physics.timestep).num_steps
         row = {"physics_preset": preset, "iterations_cap": physics.iterations, **summarize(per, steps, physics.iterations, launches)}
         rows.append(row)
         print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}, at cap {row['at_cap_fraction']:.4f}", flush=True)
-    write_json(a.out, {**provenance(), "task": a.task, "episodes": a.episodes, "duration": a.duration, "seed": a.seed,
+    write_json(a.out, {**provenance(), "impl": a.impl, "task": a.task, "episodes": a.episodes, "duration": a.duration, "seed": a.seed,
                        "warp_launches": f"{launches_path.relative_to(RESULTS.parent.parent)}, template {LAUNCH_TEMPLATE}" if launches else None,
                        "rows": rows})
 

@@ -37,3 +37,14 @@ def test_an_episode_counts_every_step_within_the_cap():
     iters = episode_iterations(text, params, "rotation", preset, duration)
     assert len(iters) == episode_schedule(duration, PHYSICS_PRESETS[preset].timestep).num_steps
     assert iters.min() >= 0 and 1 <= iters.max() <= PHYSICS_PRESETS[preset].iterations  # 0: a step with no constraint to solve
+
+
+@pytest.mark.slow
+def test_a_warp_episode_keeps_the_runner_schedule_and_the_cap():
+    pytest.importorskip("warp")
+    (text, params), = make_pairs(1, 0)
+    preset, duration = "implicit05ms_floor", 0.05
+    c = episode_iterations(text, params, "navigation", preset, duration)
+    w = episode_iterations(text, params, "navigation", preset, duration, impl="warp-cpu")
+    assert len(w) == len(c) == episode_schedule(duration, PHYSICS_PRESETS[preset].timestep).num_steps
+    assert w.min() >= 0 and 1 <= w.max() <= PHYSICS_PRESETS[preset].iterations
