@@ -115,7 +115,25 @@ def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, du
     return np.asarray(seen, dtype=np.int64)
 
 
-def summarize(per_episode: list[np.ndarray], steps: int, cap: int, launches: dict | None) -> dict:
+def expected_batch_max(batch: np.ndarray, size: int, window: int = 1) -> float:
+    """The per-step maximum a batch of `size` episodes would average, were its episodes drawn
+    independently from `batch`'s (E, T) counts: E[max] = sum_k 1 - F(k)^size, F the empirical
+    distribution of the counts over the E episodes and the `window` steps around each step (windows of
+    that many steps, one F each). It extrapolates a sample to a larger batch (a sweep round's chunks of
+    8,192). One step's F has no tail past the sample's largest count, so with `window` 1 the estimate
+    never exceeds the sample's own per-step maximum; pooling nearby steps gives F a tail, assuming
+    a window's steps alike. `summarize` checks each window on the sample's own batch size."""
+    top = int(batch.max())
+    total = 0.0
+    for a in range(0, batch.shape[1], window):
+        part = batch[:, a:a + window]
+        cdf = np.array([(part <= k).mean() for k in range(top)])
+        total += part.shape[1] * float((1.0 - cdf ** size).sum())
+    return total / batch.shape[1]
+
+
+def summarize(per_episode: list[np.ndarray], steps: int, cap: int, launches: dict | None,
+              batch_sizes: tuple[int, ...] = (), windows: tuple[int, ...] = (1,)) -> dict:
     """Statistics over the episodes that took exactly `steps` steps, so that their steps line up in
     time; one that diverged (shorter) or was reset (its re-run steps counted too) is left out."""
     kept = [x for x in per_episode if len(x) == steps]
@@ -136,9 +154,22 @@ def summarize(per_episode: list[np.ndarray], steps: int, cap: int, launches: dic
         "batch_max_percentiles_50_90_99": np.percentile(most, [50, 90, 99]).tolist(),
         "batch_max_histogram": _histogram(most),
     }
+    if batch_sizes:
+        # the check: the sample's own batch size from each half's draws, against the measured maximum
+        half = len(kept) // 2
+        out["batch_max_mean_extrapolated"] = {
+            str(w): {"check": {"from_episodes": half, "size": len(kept), "measured": out["batch_max_mean"],
+                               "halves": [expected_batch_max(b, len(kept), w) for b in (batch[:half], batch[half:2 * half])]},
+                     **{str(n): expected_batch_max(batch, n, w) for n in batch_sizes}}
+            for w in windows}
     if launches is not None:
-        out["warp_nodes_per_step_estimate"] = (launches["launches_outside_solver_loop"] + launches["memsets_and_copies_per_step"]
-                                               + launches["launches_per_solver_iteration"] * out["batch_max_mean"])
+        def nodes(iterations: float) -> float:
+            return (launches["launches_outside_solver_loop"] + launches["memsets_and_copies_per_step"]
+                    + launches["launches_per_solver_iteration"] * iterations)
+        out["warp_nodes_per_step_estimate"] = nodes(out["batch_max_mean"])
+        if batch_sizes:
+            out["warp_nodes_per_step_estimate_extrapolated"] = {
+                str(w): {str(n): nodes(e[str(n)]) for n in batch_sizes} for w, e in zip(windows, out["batch_max_mean_extrapolated"].values())}
     return out
 
 
@@ -151,10 +182,13 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--impl", choices=["c", "warp-cpu"], default="c", help="C MuJoCo (float64) or MuJoCo Warp on Warp's CPU device (float32)")
     p.add_argument("--workers", type=int, default=1, help="processes, one episode each at a time")
+    p.add_argument("--batch-sizes", type=int, nargs="*", default=[],
+                   help="also extrapolate the per-step batch maximum to these batch sizes (expected_batch_max)")
+    p.add_argument("--windows", type=int, nargs="+", default=[1], help="expected_batch_max's windows, in steps")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
-    if a.episodes < 1 or not a.duration > 0 or a.workers < 1:
-        p.error("--episodes and --workers must be >= 1 and --duration > 0")
+    if a.episodes < 1 or not a.duration > 0 or a.workers < 1 or any(n < 1 for n in a.batch_sizes + a.windows):
+        p.error("--episodes, --workers, --batch-sizes and --windows must be >= 1 and --duration > 0")
     launches_path, launches = _launches(a.task)
     pairs = make_pairs(a.episodes, a.seed)
     rows = []
@@ -167,9 +201,12 @@ def main() -> None:
         else:
             per = [episode_iterations(*j) for j in jobs]
         steps = episode_schedule(a.duration, physics.timestep).num_steps
-        row = {"physics_preset": preset, "iterations_cap": physics.iterations, **summarize(per, steps, physics.iterations, launches)}
+        row = {"physics_preset": preset, "iterations_cap": physics.iterations, **summarize(per, steps, physics.iterations, launches, tuple(a.batch_sizes), tuple(a.windows))}
         rows.append(row)
-        print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}, at cap {row['at_cap_fraction']:.4f}", flush=True)
+        extra = "".join(f", window {w}: check {e['check']['halves'][0]:.2f}/{e['check']['halves'][1]:.2f}, "
+                        + ", ".join(f"{n}: {v:.2f}" for n, v in e.items() if n != "check")
+                        for w, e in row.get("batch_max_mean_extrapolated", {}).items())
+        print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}{extra}, at cap {row['at_cap_fraction']:.4f}", flush=True)
     write_json(a.out, {**provenance(), "impl": a.impl, "task": a.task, "episodes": a.episodes, "duration": a.duration, "seed": a.seed,
                        "warp_launches": f"{launches_path.relative_to(RESULTS.parent.parent)}, template {LAUNCH_TEMPLATE}" if launches else None,
                        "rows": rows})

@@ -10,7 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
 from fidelity import make_pairs  # noqa: E402
-from solver_iterations import episode_iterations, summarize  # noqa: E402
+from solver_iterations import episode_iterations, expected_batch_max, summarize  # noqa: E402
 
 from mjxevo.config import PHYSICS_PRESETS  # noqa: E402
 from mjxevo.sim.timing import episode_schedule  # noqa: E402
@@ -48,3 +48,19 @@ def test_a_warp_episode_keeps_the_runner_schedule_and_the_cap():
     w = episode_iterations(text, params, "navigation", preset, duration, impl="warp-cpu")
     assert len(w) == len(c) == episode_schedule(duration, PHYSICS_PRESETS[preset].timestep).num_steps
     assert w.min() >= 0 and 1 <= w.max() <= PHYSICS_PRESETS[preset].iterations
+
+
+def test_the_expected_batch_max_of_independent_draws():
+    batch = np.array([[1, 0, 2], [3, 0, 2]])  # 2 episodes, 3 steps
+    # step 0: one draw averages 2, two draws give 3 unless both are 1 (1/4): 2.5; steps 1, 2: constant
+    assert expected_batch_max(batch, 1) == pytest.approx((2 + 0 + 2) / 3)
+    assert expected_batch_max(batch, 2) == pytest.approx((2.5 + 0 + 2) / 3)
+    assert expected_batch_max(batch, 1000) == pytest.approx((3 + 0 + 2) / 3)
+    assert expected_batch_max(np.zeros((4, 5), dtype=int), 8) == 0.0
+    # windows of 2 steps pool steps 0-1 ({1, 3, 0, 0}) and step 2 alone: one draw is still the mean
+    assert expected_batch_max(batch, 1, window=2) == pytest.approx((2 + 0 + 2) / 3)
+    assert expected_batch_max(batch, 2, window=2) == pytest.approx((2 * (1 - 0.5 ** 2 + 1 - 0.75 ** 2 + 1 - 0.75 ** 2) + 2) / 3)
+    s = summarize([np.array([1, 2]), np.array([3, 2]), np.array([1, 1]), np.array([1, 2])], steps=2, cap=4, launches=None,
+                  batch_sizes=(8,))
+    assert s["batch_max_mean_extrapolated"]["1"]["check"]["halves"] == pytest.approx([(1 + 2 * 0.9375 + 2) / 2, (1 + 1.9375) / 2])
+    assert s["batch_max_mean_extrapolated"]["1"]["8"] == pytest.approx((1 + 2 * (1 - 0.75 ** 8) + 1 + (1 - 0.25 ** 8)) / 2)
