@@ -101,8 +101,9 @@ class _WarpMujoco(_CountingMujoco):
         d.time = t
         self.warp = (wm, wd, t)
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1  # the runner's bad state: see the docstring
-            self.warp = None
+            mujoco.mj_resetData(m, d)  # as mj_step resets a bad state: clock 0, then the runner's bad-state warning
+            d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1
+            self.warp = None  # the next call puts the reset state
 
 
 def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, duration: float | None,
@@ -118,8 +119,8 @@ def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, du
 def expected_batch_max(batch: np.ndarray, size: int, window: int = 1) -> float:
     """The per-step maximum a batch of `size` episodes would average, were its episodes drawn
     independently from `batch`'s (E, T) counts: E[max] = sum_k 1 - F(k)^size, F the empirical
-    distribution of the counts over the E episodes and the `window` steps around each step (windows of
-    that many steps, one F each). It extrapolates a sample to a larger batch (a sweep round's chunks of
+    distribution of the counts over the E episodes and the steps of the step's window (consecutive
+    blocks of `window` steps, one F each). It extrapolates a sample to a larger batch (a sweep round's chunks of
     8,192). One step's F has no tail past the sample's largest count, so with `window` 1 the estimate
     never exceeds the sample's own per-step maximum; pooling nearby steps gives F a tail, assuming
     a window's steps alike. `summarize` checks each window on the sample's own batch size."""
