@@ -23,6 +23,7 @@ bad-state reset (the episode is then left out of the summary, as a reset C episo
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import sys
@@ -38,8 +39,10 @@ from provenance import provenance, write_json  # noqa: E402
 
 from mjxevo.body import develop  # noqa: E402
 from mjxevo.body import genotype as G  # noqa: E402
-from mjxevo.config import PHYSICS_PRESETS, semantics  # noqa: E402
+from mjxevo.config import PHYSICS_PRESETS, Physics, semantics  # noqa: E402
 from mjxevo.sim import cpu  # noqa: E402
+from mjxevo.sim.engine import warp_contacts  # noqa: E402
+from mjxevo.sim.rollout import warp_njmax  # noqa: E402
 from mjxevo.sim.timing import episode_schedule  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -76,20 +79,20 @@ class _CountingMujoco:
 class _WarpMujoco(_CountingMujoco):
     """The same, stepping each episode's MjData on MuJoCo Warp (one world, Warp's CPU device)."""
 
-    def __init__(self, seen: list[int]) -> None:
+    def __init__(self, seen: list[int], physics: Physics) -> None:
         super().__init__(seen)
         import warp as wp
         from mujoco.mjx.third_party import mujoco_warp as mjw
 
         wp.config.quiet = True
-        self.wp, self.mjw, self.warp = wp, mjw, None
+        self.wp, self.mjw, self.physics, self.warp = wp, mjw, physics, None
 
     def mj_step(self, m: mujoco.MjModel, d: mujoco.MjData, nstep: int = 1) -> None:
         wp, mjw = self.wp, self.mjw
         with wp.ScopedDevice("cpu"):
-            if self.warp is None:  # rollout.warp_data's room: 64 contacts, 4 rows each, 2 per joint
-                contacts = 64
-                self.warp = (mjw.put_model(m), mjw.put_data(m, d, nworld=1, nconmax=contacts, njmax=4 * contacts + 2 * m.njnt),
+            if self.warp is None:  # the engine's room for contacts and constraint rows
+                contacts = warp_contacts(self.physics)
+                self.warp = (mjw.put_model(m), mjw.put_data(m, d, nworld=1, nconmax=contacts, njmax=warp_njmax(m, contacts)),
                              float(d.time))
             wm, wd, t = self.warp
             wd.ctrl.assign(d.ctrl[None].astype(np.float32))
@@ -110,9 +113,10 @@ def episode_iterations(text: str, params: np.ndarray, task: str, preset: str, du
                        impl: str = "c") -> np.ndarray:
     """Solver iterations of every physics step of one CPU episode, on C MuJoCo or (`warp-cpu`) MuJoCo Warp."""
     seen: list[int] = []
-    shim = {"c": _CountingMujoco, "warp-cpu": _WarpMujoco}[impl](seen)
+    physics = PHYSICS_PRESETS[preset]
+    shim = _CountingMujoco(seen) if impl == "c" else _WarpMujoco(seen, physics)
     with mock.patch.object(cpu, "mujoco", shim):
-        cpu.run_episode(develop(G.deserialize(text)), params, task, semantics("reference"), PHYSICS_PRESETS[preset], duration=duration)
+        cpu.run_episode(develop(G.deserialize(text)), params, task, semantics("reference"), physics, duration=duration)
     return np.asarray(seen, dtype=np.int64)
 
 
@@ -170,7 +174,7 @@ def summarize(per_episode: list[np.ndarray], steps: int, cap: int, launches: dic
         out["warp_nodes_per_step_estimate"] = nodes(out["batch_max_mean"])
         if batch_sizes:
             out["warp_nodes_per_step_estimate_extrapolated"] = {
-                str(w): {str(n): nodes(e[str(n)]) for n in batch_sizes} for w, e in zip(windows, out["batch_max_mean_extrapolated"].values())}
+                w: {n: nodes(v) for n, v in e.items() if n != "check"} for w, e in out["batch_max_mean_extrapolated"].items()}
     return out
 
 
@@ -193,21 +197,19 @@ def main() -> None:
     launches_path, launches = _launches(a.task)
     pairs = make_pairs(a.episodes, a.seed)
     rows = []
-    for preset in a.physics:
-        physics = PHYSICS_PRESETS[preset]
-        jobs = [(t, q, a.task, preset, a.duration, a.impl) for t, q in pairs]
-        if a.workers > 1:
-            with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
-                per = pool.starmap(episode_iterations, jobs)
-        else:
-            per = [episode_iterations(*j) for j in jobs]
-        steps = episode_schedule(a.duration, physics.timestep).num_steps
-        row = {"physics_preset": preset, "iterations_cap": physics.iterations, **summarize(per, steps, physics.iterations, launches, tuple(a.batch_sizes), tuple(a.windows))}
-        rows.append(row)
-        extra = "".join(f", window {w}: check {e['check']['halves'][0]:.2f}/{e['check']['halves'][1]:.2f}, "
-                        + ", ".join(f"{n}: {v:.2f}" for n, v in e.items() if n != "check")
-                        for w, e in row.get("batch_max_mean_extrapolated", {}).items())
-        print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}{extra}, at cap {row['at_cap_fraction']:.4f}", flush=True)
+    spawn = multiprocessing.get_context("spawn")
+    with spawn.Pool(a.workers) if a.workers > 1 else contextlib.nullcontext() as pool:
+        for preset in a.physics:
+            physics = PHYSICS_PRESETS[preset]
+            jobs = [(t, q, a.task, preset, a.duration, a.impl) for t, q in pairs]
+            per = pool.starmap(episode_iterations, jobs) if pool else [episode_iterations(*j) for j in jobs]
+            steps = episode_schedule(a.duration, physics.timestep).num_steps
+            row = {"physics_preset": preset, "iterations_cap": physics.iterations, **summarize(per, steps, physics.iterations, launches, tuple(a.batch_sizes), tuple(a.windows))}
+            rows.append(row)
+            extra = "".join(f", window {w}: check {e['check']['halves'][0]:.2f}/{e['check']['halves'][1]:.2f}, "
+                            + ", ".join(f"{n}: {v:.2f}" for n, v in e.items() if n != "check")
+                            for w, e in row.get("batch_max_mean_extrapolated", {}).items())
+            print(f"{preset}: mean {row['mean']:.2f}, batch max mean {row['batch_max_mean']:.2f}{extra}, at cap {row['at_cap_fraction']:.4f}", flush=True)
     write_json(a.out, {**provenance(), "impl": a.impl, "task": a.task, "episodes": a.episodes, "duration": a.duration, "seed": a.seed,
                        "warp_launches": f"{launches_path.relative_to(RESULTS.parent.parent)}, template {LAUNCH_TEMPLATE}" if launches else None,
                        "rows": rows})

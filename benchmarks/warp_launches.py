@@ -41,6 +41,7 @@ def main() -> None:
 
     from mjxevo.config import fast_physics, semantics
     from mjxevo.sim.engine import GPU_LIBRARY, MAX_FLOOR_CONTACTS, Engine
+    from mjxevo.sim.rollout import warp_njmax
     from mjxevo.sim.templates import TemplateLibrary
 
     counts: collections.Counter = collections.Counter()
@@ -88,7 +89,7 @@ def main() -> None:
         mjm = engine.template_model(ti)
         m = mjw.put_model(mjm)
         # the rollouts' room (rollout.warp_data): 4 rows a contact, 2 a joint
-        d = mjw.make_data(mjm, nworld=1, nconmax=MAX_FLOOR_CONTACTS, njmax=4 * MAX_FLOOR_CONTACTS + 2 * mjm.njnt)
+        d = mjw.make_data(mjm, nworld=1, nconmax=MAX_FLOOR_CONTACTS, njmax=warp_njmax(mjm, MAX_FLOOR_CONTACTS))
         counts.clear()
         skipped.clear()
         memory.clear()

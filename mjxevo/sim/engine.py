@@ -82,6 +82,11 @@ BODY_CACHE = 8192
 # self-collision, WARP_CONTACTS, an allowance (overflow is still detected, counted and warned of).
 MAX_FLOOR_CONTACTS = 4 * (1 + 3 * MAX_NON_CORE_MODULES)
 WARP_CONTACTS = 128
+
+
+def warp_contacts(physics: Physics) -> int:
+    """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""
+    return max(WARP_CONTACTS, MAX_FLOOR_CONTACTS) if physics.self_collision else MAX_FLOOR_CONTACTS
 # A call runs its template groups one after another, each a latency-bound chain on a GPU: a group of one
 # or two bodies costs about as much as one of hundreds (H100, one paper round: 24 bodies 6.7 s, 1 body
 # 5.0 s; benchmarks/results/round_split_rotation_warp_h100.json). Groups of fewer than this many bodies
@@ -475,8 +480,7 @@ class Engine:
                             by_tick_runs=self.warp_tick_runs)
 
     def _warp_contacts(self) -> int:
-        """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""
-        return max(WARP_CONTACTS, MAX_FLOOR_CONTACTS) if self.physics.self_collision else MAX_FLOOR_CONTACTS
+        return warp_contacts(self.physics)
 
     def _warm_warp(self, ti: int, example: EpisodeBatch) -> None:
         """Load (JIT-compile or read from Warp's kernel cache) the template's MuJoCo Warp kernels now,

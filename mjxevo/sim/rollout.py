@@ -169,12 +169,16 @@ def advance(step, state, n, lo: int, hi: int, step_many=None, per_call: int = 1)
 WARP_DROPPED = 1 | 2 | 4 | 8 | 16  # NEFC, NJMAX_NNZ, BROADPHASE, NARROWPHASE, CCD
 
 
+def warp_njmax(model: mujoco.MjModel, contacts: int) -> int:
+    """Constraint rows an episode's MuJoCo Warp data has room for: `contacts` contacts (pyramidal cone,
+    condim 3: 4 rows a contact) plus two limit rows per joint."""
+    return 4 * contacts + 2 * model.njnt
+
+
 def warp_data(model: mujoco.MjModel, episodes: int, contacts: int) -> mjx.Data:
     """Initial MuJoCo Warp data for a batch: a contact pool of `contacts` per episode (shared by the
-    batch) and room for as many in each episode's constraint rows (pyramidal cone, condim 3: 4 rows a
-    contact) plus two limit rows per joint."""
-    njmax = 4 * contacts + 2 * model.njnt
-    return mjx.make_data(model, impl="warp", naconmax=episodes * contacts, njmax=njmax)
+    batch) and room for as many in each episode's constraint rows (`warp_njmax`)."""
+    return mjx.make_data(model, impl="warp", naconmax=episodes * contacts, njmax=warp_njmax(model, contacts))
 
 
 def placed(template: mjx.Model, data0: mjx.Data, fields: dict[str, jax.Array]) -> tuple[mjx.Model, mjx.Data]:
