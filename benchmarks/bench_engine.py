@@ -316,7 +316,8 @@ def main() -> None:
     print("\n| measure | value |\n|---|---|")
     runs = result.get("engine_runs", [])
     for r in runs if len(runs) > 1 else []:
-        print(f"| engine {r['impl']} merge_below={r['merge_below']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
+        label = f" buckets={r['bucket_set']}" if r["bucket_set"] else ""
+        print(f"| engine {r['impl']}{label} merge_below={r['merge_below']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
     if "engine" in result:
         e = result["engine"]
         print(f"| engine sim-s/s | {e['sim_s_per_s']:.0f} |\n| engine steps/s | {e['steps_per_s']:.3g} |\n| engine episodes/s | {e['episodes_per_s']:.1f} |")
