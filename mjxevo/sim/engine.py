@@ -82,11 +82,6 @@ BODY_CACHE = 8192
 # self-collision, WARP_CONTACTS, an allowance (overflow is still detected, counted and warned of).
 MAX_FLOOR_CONTACTS = 4 * (1 + 3 * MAX_NON_CORE_MODULES)
 WARP_CONTACTS = 128
-
-
-def warp_contacts(physics: Physics) -> int:
-    """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""
-    return max(WARP_CONTACTS, MAX_FLOOR_CONTACTS) if physics.self_collision else MAX_FLOOR_CONTACTS
 # A call runs its template groups one after another, each a latency-bound chain on a GPU: a group of one
 # or two bodies costs about as much as one of hundreds (H100, one paper round: 24 bodies 6.7 s, 1 body
 # 5.0 s; benchmarks/results/round_split_rotation_warp_h100.json). Groups of fewer than this many bodies
@@ -104,6 +99,11 @@ DEFAULT_GPU_CPU_GROUP_EPISODES = 512
 # Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
 # many). Each call costs a host callback; MJXEVO_WARP_STEPS_PER_CALL overrides it for benchmarks.
 WARP_STEPS_PER_CALL = 1
+
+
+def warp_contacts(physics: Physics) -> int:
+    """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""
+    return max(WARP_CONTACTS, MAX_FLOOR_CONTACTS) if physics.self_collision else MAX_FLOOR_CONTACTS
 
 
 def default_library() -> TemplateLibrary:
