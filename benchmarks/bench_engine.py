@@ -127,6 +127,9 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "impl": impl,
         "first_call": {"wall_s": first, **s1},
         "second_call": {"wall_s": wall, **s2},
+        # with --once there was no second call: "second_call" then holds the first call's stats and its
+        # wall less compile (the key is kept for the committed results' schema); this names which it is
+        "timed": "second_call" if repeat else "first_call_less_compile",
         "sim_s_per_s": s2["sim_seconds"] / wall,
         "steps_per_s": s2["physics_steps"] / wall,
         "episodes_per_s": s2["episodes"] / wall,
