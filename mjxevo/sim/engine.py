@@ -61,7 +61,10 @@ DEFAULT_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, 3072, 4096, 614
 # (H100), and a chunk of thousands of episodes runs in proportion to its padded size (H100, a sweep's
 # rotation rounds: 8,192 slots 2.18 ms a step, 6,144 slots 1.74 ms), so 4,380 episodes in 6,144
 # slots paid 40 % padding (sweep8_rotation_gen01_warp_h100.json); in 4,608 they pay 5 %.
-WARP_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, *range(2560, 8193, 512))
+# Up to 16,384 (every 1,024 above 8,192): a sweep's navigation round has thousands of episodes in one
+# template, and a study-sized round of diverse bodies ran 10-17 % faster in chunks of at most 16,384
+# than 8,192 (H200, sessions 25 and 27: buckets16k_*_warp_h200.json), at 4.2 GiB of GPU memory.
+WARP_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, *range(2560, 8193, 512), *range(9216, 16385, 1024))
 DEFAULT_GPU_MERGE_BELOW = 1024
 # (max_hinges, slack) of the default template library per backend. A GPU compiles each program in
 # 15-60 s and runs small groups latency-bound (H100: >= 0.9 ms a step), so it wants few, large
