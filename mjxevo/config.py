@@ -166,6 +166,11 @@ PHYSICS_PRESETS["implicit4ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS
 PHYSICS_PRESETS["implicit1ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit1ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 PHYSICS_PRESETS["implicit05ms_floor_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit05ms_floor"], max_contact_points=FAST_CONTACT_CAP)
 PHYSICS_PRESETS["implicit05ms_floor_it10_mcp64"] = dataclasses.replace(PHYSICS_PRESETS["implicit05ms_floor_it10"], max_contact_points=FAST_CONTACT_CAP)
+# Session 27: a looser solver tolerance at navigation's 0.5 ms. A round's step costs as many Newton
+# iterations as its slowest episode needs (MuJoCo Warp's solver loop), and bodies with more contacts
+# step slower; fewer iterations would shorten every step, if the ranks hold (README).
+PHYSICS_PRESETS.update({f"implicit05ms_floor_mcp64_tol{t}": dataclasses.replace(PHYSICS_PRESETS["implicit05ms_floor_mcp64"], tolerance=float(t))
+                        for t in ("1e-6", "1e-5", "1e-4")})
 # The fast defaults, per task, chosen by the fidelity study (README, benchmarks/results/fidelity_*.json):
 # fitness keeps Spearman >= 0.9 against the reference on 800 random body/brain pairs (C MuJoCo,
 # which has no cap; tests/test_fidelity.py), with the lossless contact cap above. Navigation (60 s,
