@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -57,7 +58,7 @@ def main() -> None:
     a = p.parse_args()
     physics = PHYSICS_PRESETS[a.physics]
     jobs = [(t, q, a.task, dataclasses.asdict(physics), a.duration) for t, q in make_pairs(a.pairs, a.seed)]
-    with ProcessPoolExecutor(os.cpu_count()) as pool:
+    with ProcessPoolExecutor(os.cpu_count(), mp_context=multiprocessing.get_context("spawn")) as pool:  # a fork can deadlock on JAX's threads
         hists = np.array(list(pool.map(_one, jobs, chunksize=1)))
     total = hists.sum(axis=0)
     cdf = np.cumsum(total) / total.sum()

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing
 import os
 import sys
 import time
@@ -97,7 +98,8 @@ def run(args: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     if args.engine == "cpu":
         jobs = [(t, p, args.task, study["physics"], args.duration) for t, p in pairs]
-        with ProcessPoolExecutor(args.workers or os.cpu_count()) as pool:
+        # spawned, not forked: a caller (the tests) may hold JAX's threads, and a fork can deadlock on them
+        with ProcessPoolExecutor(args.workers or os.cpu_count(), mp_context=multiprocessing.get_context("spawn")) as pool:
             fitness = list(pool.map(_cpu_one, jobs, chunksize=1))
     else:
         from mjxevo.sim.engine import Engine
