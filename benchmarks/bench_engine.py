@@ -18,12 +18,10 @@ import argparse
 import dataclasses
 import hashlib
 import json
-import multiprocessing
 import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +30,7 @@ from mjxevo.body import develop
 from mjxevo.body import genotype as G
 from mjxevo.brain import cpg_network
 from mjxevo.config import PHYSICS_PRESETS, Physics, fast_physics, semantics
+from mjxevo.sim.cpu_pool import process_pool
 
 sys.path.insert(0, str(Path(__file__).parent))
 from provenance import card, warp_version  # noqa: E402
@@ -69,8 +68,7 @@ def cpu_baseline(texts, params, task, physics, duration, episodes, workers):
         i = int(rng.integers(len(texts)))
         pairs.append((i, k % len(params[i])))
         jobs.append((texts[i], params[i][k % len(params[i])], task, dataclasses.asdict(physics), duration))
-    # spawn: forking a process that has started JAX threads can deadlock
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with process_pool(workers) as pool:
         list(pool.map(_cpu_episode, jobs[:workers]))  # warm the workers (imports)
         t0 = time.perf_counter()
         out = list(pool.map(_cpu_episode, jobs, chunksize=1))
@@ -293,7 +291,7 @@ def main() -> None:
         from mjxevo.sim.engine import DEFAULT_BUCKETS, WARP_BUCKETS
 
         warp8k = tuple(b for b in WARP_BUCKETS if b <= 8192)  # the engine's Warp buckets up to session 26
-        named = {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS, "warp8k": warp8k, "warp16k": (*warp8k, *range(9216, 16385, 1024))}
+        named = {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS, "warp8k": warp8k, "warp16k": WARP_BUCKETS}  # warp16k: the old name
         sets = [(n, named[n]) for n in a.bucket_sets] if a.bucket_sets else [(None, a.buckets)]
         for impl, (bn, bs), mb, cb, cg in [(i, b, m, c, g) for i in a.impl for b in sets for m in a.merge_below for c in a.cpu_below
                                            for g in a.cpu_group_episodes]:

@@ -10,10 +10,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import multiprocessing
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +21,7 @@ from fidelity import make_pairs  # noqa: E402
 from provenance import provenance, write_json  # noqa: E402
 
 from mjxevo.config import PHYSICS_PRESETS, Physics  # noqa: E402
+from mjxevo.sim.cpu_pool import process_pool  # noqa: E402
 
 
 def _one(job) -> list[int]:
@@ -58,7 +57,7 @@ def main() -> None:
     a = p.parse_args()
     physics = PHYSICS_PRESETS[a.physics]
     jobs = [(t, q, a.task, dataclasses.asdict(physics), a.duration) for t, q in make_pairs(a.pairs, a.seed)]
-    with ProcessPoolExecutor(os.cpu_count(), mp_context=multiprocessing.get_context("spawn")) as pool:  # a fork can deadlock on JAX's threads
+    with process_pool(os.cpu_count()) as pool:
         hists = np.array(list(pool.map(_one, jobs, chunksize=1)))
     total = hists.sum(axis=0)
     cdf = np.cumsum(total) / total.sum()

@@ -23,11 +23,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import multiprocessing
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +35,7 @@ from mjxevo.body import genotype as G
 from mjxevo.brain import brain_layout, extract_params
 from mjxevo.brain import genotype as B
 from mjxevo.config import PHYSICS_PRESETS, Physics, semantics
+from mjxevo.sim.cpu_pool import process_pool
 
 sys.path.insert(0, str(Path(__file__).parent))
 from provenance import provenance, write_json  # noqa: E402
@@ -98,8 +97,7 @@ def run(args: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     if args.engine == "cpu":
         jobs = [(t, p, args.task, study["physics"], args.duration) for t, p in pairs]
-        # spawned, not forked: a caller (the tests) may hold JAX's threads, and a fork can deadlock on them
-        with ProcessPoolExecutor(args.workers or os.cpu_count(), mp_context=multiprocessing.get_context("spawn")) as pool:
+        with process_pool(args.workers or os.cpu_count()) as pool:  # spawned: a caller (the tests) may hold JAX's threads
             fitness = list(pool.map(_cpu_one, jobs, chunksize=1))
     else:
         from mjxevo.sim.engine import Engine
