@@ -474,6 +474,7 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
     with hybrid:
         res = hybrid.evaluate(bodies, params, "navigation", duration=1.0)
         assert hybrid.stats.cpu_episodes == 3 and hybrid.stats.episodes == 8 and res.on_cpu == (1,)
+        assert 0 < hybrid.stats.cpu_s <= hybrid.stats.run_s  # the host's share finished within the call
         pinned = hybrid.evaluate([chain], [params[1]], "navigation", duration=1.0, templates=[hybrid.placement(chain).template])
         assert hybrid.stats.cpu_episodes == 3 and pinned.on_cpu == ()  # a pinned template keeps the body on the engine
     assert hybrid._cpu_pool is None
@@ -487,7 +488,7 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
     gpu_only = Engine(physics=ACCURATE, semantics=SEM, library=library, buckets=(8,), cache_dir=tmp_path, cpu_below=0,
                       cpu_group_episodes=0)
     ref = gpu_only.evaluate(bodies, params, "navigation", duration=1.0)
-    assert gpu_only.stats.cpu_episodes == 0 and ref.on_cpu == ()
+    assert gpu_only.stats.cpu_episodes == 0 and gpu_only.stats.cpu_s == 0 and ref.on_cpu == ()
     for i in (0, 2):
         np.testing.assert_array_equal(res.fitness[i], ref.fitness[i])
         np.testing.assert_array_equal(res.samples[i], ref.samples[i])

@@ -142,6 +142,7 @@ class EngineStats:
     dropped: int = 0  # of those, episodes whose MuJoCo Warp physics dropped contacts or constraint rows
     programs: int = 0
     cpu_episodes: int = 0  # of `episodes`, those run on C MuJoCo (Engine.offloaded: cpu_below, cpu_group_episodes)
+    cpu_s: float = 0.0  # per call with such episodes, from their start until the last of them finished
     traces_built: int = 0  # rollouts traced, once per (template, task, duration) for any bucket
     traces_loaded: int = 0  # rollout traces loaded from the cache instead
 
@@ -585,6 +586,9 @@ class Engine:
         # queued, so the device stays busy; each line is the time since the previous line (the first:
         # since the first call returned), host work included.
         cpu_jobs = self._submit_cpu([bodies[i] for i in on_cpu], [params[i] for i in on_cpu], task, duration) if on_cpu else []
+        cpu_finished: list[float] = []  # when each C MuJoCo job finished: does the host have room to spare?
+        for _, future in cpu_jobs:
+            future.add_done_callback(lambda _f: cpu_finished.append(time.perf_counter()))
         try:
             outputs, done = [], 0.0
             for n, (key, _) in enumerate(work):
@@ -604,11 +608,13 @@ class Engine:
             for ((k, rows, _), _), r in zip(cpu_jobs, cpu_results):
                 cpu_pool.fill(fitness, samples, on_cpu[k], rows, r)
             n_cpu = sum(len(params[i]) for i in on_cpu)
+            cpu_s = max(cpu_finished) - t1
             if self.verbose:
                 now = time.perf_counter() - t1
                 print(f"[mjxevo] C MuJoCo ran {len(on_cpu)} bodies x {n_cpu} episodes, {task} {duration:g} s, "
-                      f"beside the programs: done at {now:.2f} s", flush=True)
+                      f"beside the programs: finished at {cpu_s:.2f} s, collected at {now:.2f} s", flush=True)
             self.stats.cpu_episodes += n_cpu
+            self.stats.cpu_s += cpu_s
             for i in on_cpu:
                 self.stats.count(fitness[i], len(fitness[i]), schedule.num_steps, duration)
         self.stats.run_s += time.perf_counter() - t1
