@@ -1,0 +1,94 @@
+"""What each template group of a round would cost on C MuJoCo worker processes beside the GPU.
+
+A GPU runs a call's template groups one after another, so a small group is a chain of its own
+(`Engine.offloaded`). This times one episode of every body of `bench_engine.py`'s workload on C
+MuJoCo, in this process on one core (the model compiled from its MJCF, as a worker does), groups
+the bodies as the GPU engine would, and gives each group's host time on `--workers` processes and
+which groups each `cpu_group_episodes` value sends there. Host only: no GPU, no JAX program.
+
+    python benchmarks/host_cost.py --task navigation --runs 24 --duration 4 \\
+        --cpu-group-episodes 512 1536 2560 --out benchmarks/results/host_cost_navigation_24_cpu.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bench_engine import workload  # noqa: E402
+from provenance import provenance  # noqa: E402
+from provenance import write_json as _write  # noqa: E402
+
+from mjxevo.config import fast_physics, semantics  # noqa: E402
+from mjxevo.sim.cpu import run_episode  # noqa: E402
+from mjxevo.sim.engine import DEFAULT_GPU_MERGE_BELOW, GPU_LIBRARY, Engine  # noqa: E402
+from mjxevo.sim.templates import TemplateLibrary  # noqa: E402
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", choices=["rotation", "navigation"], default="navigation")
+    p.add_argument("--runs", type=int, default=24)
+    p.add_argument("--bodies", type=int, default=25)
+    p.add_argument("--candidates", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0, help="workload seed (bench_engine.py's)")
+    p.add_argument("--duration", type=float, default=4.0, help="episode seconds (both sides scale with it)")
+    p.add_argument("--workers", type=int, default=15, help="C MuJoCo worker processes (a 16-core GPU host: 15)")
+    p.add_argument("--cpu-below", type=int, default=4)
+    p.add_argument("--cpu-group-episodes", type=int, nargs="+", default=[512, 1536, 2560])
+    p.add_argument("--out", type=Path)
+    a = p.parse_args()
+    if a.workers < 1 or a.duration <= 0:
+        p.error("--workers must be at least 1 and --duration positive")
+    bodies, _, params = workload(a.runs * a.bodies, a.candidates, a.seed)
+    physics, sem = fast_physics(a.task), semantics("reference")
+    engine = Engine(physics=physics, semantics=sem, library=TemplateLibrary.build(*GPU_LIBRARY), cache_dir=False,
+                    merge_below=DEFAULT_GPU_MERGE_BELOW, cpu_below=a.cpu_below, cpu_group_episodes=0)  # the GPU's grouping
+    episodes = [len(x) for x in params]
+    choice = engine.assign(bodies, episodes)
+    seconds = np.empty(len(bodies))
+    t_all = time.perf_counter()
+    for i, (body, rows) in enumerate(zip(bodies, params)):
+        t0 = time.perf_counter()
+        run_episode(body, rows[0], a.task, sem, physics, a.duration, model_xml=engine.mjcf(body))
+        seconds[i] = time.perf_counter() - t0
+        if (i + 1) % 100 == 0:
+            print(f"{i + 1}/{len(bodies)} bodies timed, {time.perf_counter() - t_all:.0f} s", flush=True)
+    groups: dict[int, list[tuple[int, int]]] = {}
+    for i, t in enumerate(choice):
+        groups.setdefault(t, []).extend((i, j) for j in range(episodes[i]))
+    rows = []
+    for t, eps in sorted(groups.items()):
+        members = sorted({i for i, _ in eps})
+        core_s = float(sum(seconds[i] * episodes[i] for i in members))
+        rows.append({"template": t, "hinges": engine.library.templates[t].num_hinges,
+                     "geoms": engine.library.templates[t].num_geoms, "bodies": len(members), "episodes": len(eps),
+                     "episode_s_mean": float(np.mean(seconds[members])), "core_s": core_s,
+                     "host_s": core_s / a.workers})
+        r = rows[-1]
+        print(f"template {t} ({r['hinges']} hinges, {r['geoms']} geoms): {r['bodies']} bodies, {r['episodes']} episodes, "
+              f"{r['episode_s_mean'] * 1e3:.1f} ms an episode, {r['host_s']:.1f} s on {a.workers} workers", flush=True)
+    by_template = {r["template"]: r for r in rows}
+    rules = []
+    for cg in a.cpu_group_episodes:
+        engine.cpu_group_episodes = cg
+        off = engine.offloaded(groups)
+        host = sum(by_template[t]["host_s"] for t in off)
+        rules.append({"cpu_group_episodes": cg, "offloaded": sorted(off), "host_s": host,
+                      "episodes": sum(by_template[t]["episodes"] for t in off)})
+        print(f"cpu_group_episodes {cg}: templates {sorted(off)} on C MuJoCo, {rules[-1]['episodes']} episodes, "
+              f"{host:.1f} s on {a.workers} workers", flush=True)
+    if a.out:
+        _write(a.out, {**provenance(), "task": a.task, "runs": a.runs, "bodies": len(bodies), "candidates": a.candidates,
+                       "seed": a.seed, "duration": a.duration, "workers": a.workers, "cpu_below": a.cpu_below,
+                       "timed": "one episode per body, one core, in process, model compiled from its MJCF",
+                       "groups": rows, "rules": rules})
+
+
+if __name__ == "__main__":
+    main()
