@@ -7,6 +7,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
@@ -67,6 +68,12 @@ def episodes(job: tuple) -> list[tuple[float, np.ndarray]]:
         f = ep.fitness if np.isfinite(ep.fitness) else -np.inf
         out.append((f, np.concatenate([ep.positions, ep.quaternions], axis=1)))
     return out
+
+
+def timed_episodes(job: tuple) -> tuple[float, list[tuple[float, np.ndarray]]]:
+    """`episodes(job)` and when they finished, by `time.time()`: one clock for a host's processes."""
+    out = episodes(job)
+    return time.time(), out
 
 
 def fill(fitness: list[np.ndarray], samples: list[np.ndarray], body: int, rows: slice, result: list) -> None:

@@ -579,16 +579,13 @@ class Engine:
                 first.setdefault(key, n)
         built = {n: batch(n) for n in first.values()}
         self._compile_missing({key: built[n] for key, n in first.items()})
-        t1 = time.perf_counter()
+        t1, t1_clock = time.perf_counter(), time.time()
         # MJX-JAX dispatch is asynchronous: each batch is built on the host while the device runs the
         # previous. (A MuJoCo Warp call returns only when its program has run: Warp's FFI callback
         # launches every step from the host.) Verbose timing waits for a program only once the next is
         # queued, so the device stays busy; each line is the time since the previous line (the first:
         # since the first call returned), host work included.
         cpu_jobs = self._submit_cpu([bodies[i] for i in on_cpu], [params[i] for i in on_cpu], task, duration) if on_cpu else []
-        cpu_finished: list[float] = []  # when each C MuJoCo job finished: does the host have room to spare?
-        for _, future in cpu_jobs:
-            future.add_done_callback(lambda _f: cpu_finished.append(time.perf_counter()))
         try:
             outputs, done = [], 0.0
             for n, (key, _) in enumerate(work):
@@ -600,7 +597,7 @@ class Engine:
             if self.verbose and work:
                 report(len(work) - 1)
             outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
-            cpu_results = self._collect_cpu(cpu_jobs)
+            cpu_finished, cpu_results = zip(*self._collect_cpu(cpu_jobs)) if cpu_jobs else ((), ())
         except BaseException:
             self._abandon_cpu(cpu_jobs)
             raise
@@ -608,7 +605,7 @@ class Engine:
             for ((k, rows, _), _), r in zip(cpu_jobs, cpu_results):
                 cpu_pool.fill(fitness, samples, on_cpu[k], rows, r)
             n_cpu = sum(len(params[i]) for i in on_cpu)
-            cpu_s = max(cpu_finished) - t1
+            cpu_s = max(cpu_finished) - t1_clock  # when the host's share finished: had it room to spare?
             if self.verbose:
                 now = time.perf_counter() - t1
                 print(f"[mjxevo] C MuJoCo ran {len(on_cpu)} bodies x {n_cpu} episodes, {task} {duration:g} s, "
@@ -654,7 +651,7 @@ class Engine:
         if self._cpu_pool is None:
             self._cpu_pool = cpu_pool.process_pool(self.cpu_workers)
         jobs = cpu_pool.episode_jobs(bodies, params, task, self.semantics, self.physics, duration, self.mjcf, self.cpu_workers)
-        return [(j, self._cpu_pool.submit(cpu_pool.episodes, j[2])) for j in jobs]
+        return [(j, self._cpu_pool.submit(cpu_pool.timed_episodes, j[2])) for j in jobs]
 
     def _collect_cpu(self, jobs: list) -> list:
         try:
