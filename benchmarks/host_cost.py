@@ -3,8 +3,10 @@
 A GPU runs a call's template groups one after another, so a small group is a chain of its own
 (`Engine.offloaded`). This times one episode of every body of `bench_engine.py`'s workload on C
 MuJoCo, in this process on one core (the model compiled from its MJCF, as a worker does), groups
-the bodies as the GPU engine would, and gives each group's host time on `--workers` processes and
-which groups each `cpu_group_episodes` value sends there. Host only: no GPU, no JAX program.
+the bodies as the GPU engine would, and gives each group's host time on `--workers` processes spread
+evenly, which groups each `cpu_group_episodes` value sends there and when they would finish as the
+engine cuts and hands out their jobs (`cpu_pool.job_rows`; also at one job per worker, the cut
+before session 28). Host only: no GPU, no JAX program.
 
     python benchmarks/host_cost.py --task navigation --runs 24 --duration 4 \\
         --cpu-group-episodes 512 1536 2560 --out benchmarks/results/host_cost_navigation_24_cpu.json
@@ -25,9 +27,25 @@ from provenance import provenance  # noqa: E402
 from provenance import write_json as _write  # noqa: E402
 
 from mjxevo.config import fast_physics, semantics  # noqa: E402
+from mjxevo.sim import cpu_pool  # noqa: E402
 from mjxevo.sim.cpu import run_episode  # noqa: E402
 from mjxevo.sim.engine import DEFAULT_GPU_MERGE_BELOW, GPU_LIBRARY, Engine  # noqa: E402
 from mjxevo.sim.templates import TemplateLibrary  # noqa: E402
+
+
+def makespan(bodies: list[int], episodes: list[int], seconds: np.ndarray, workers: int, jobs_per_worker: int) -> float:
+    """When the last of these bodies' episodes would finish on `workers` processes: the jobs that
+    `cpu_pool.job_rows` cuts, handed out in order to the first free worker, as a process pool does."""
+    free = [0.0] * workers
+    saved, cpu_pool.JOBS_PER_WORKER = cpu_pool.JOBS_PER_WORKER, jobs_per_worker
+    try:
+        jobs = cpu_pool.job_rows(episodes, workers)
+    finally:
+        cpu_pool.JOBS_PER_WORKER = saved
+    for k, rows in jobs:
+        w = int(np.argmin(free))
+        free[w] += seconds[bodies[k]] * (rows.stop - rows.start)
+    return max(free) if bodies else 0.0
 
 
 def main() -> None:
@@ -78,16 +96,23 @@ def main() -> None:
     for cg in a.cpu_group_episodes:
         engine.cpu_group_episodes = cg
         off = engine.offloaded(groups)
-        host = sum(by_template[t]["host_s"] for t in off)
-        rules.append({"cpu_group_episodes": cg, "offloaded": sorted(off), "host_s": host,
+        on_cpu = sorted({i for t in off for i, _ in groups[t]})
+        counts = [episodes[i] for i in on_cpu]
+        host = {jpw: makespan(on_cpu, counts, seconds, a.workers, jpw) for jpw in (1, cpu_pool.JOBS_PER_WORKER)}
+        rules.append({"cpu_group_episodes": cg, "offloaded": sorted(off),
+                      "host_s": host[cpu_pool.JOBS_PER_WORKER], "host_s_one_job_per_worker": host[1],
+                      "host_s_even": sum(by_template[t]["host_s"] for t in off),
                       "episodes": sum(by_template[t]["episodes"] for t in off)})
-        print(f"cpu_group_episodes {cg}: templates {sorted(off)} on C MuJoCo, {rules[-1]['episodes']} episodes, "
-              f"{host:.1f} s on {a.workers} workers", flush=True)
+        r = rules[-1]
+        print(f"cpu_group_episodes {cg}: templates {sorted(off)} on C MuJoCo, {r['episodes']} episodes, on {a.workers} "
+              f"workers {r['host_s']:.1f} s ({r['host_s_one_job_per_worker']:.1f} s in jobs of total/workers as "
+              f"before session 28, {r['host_s_even']:.1f} s spread evenly)", flush=True)
     if a.out:
         _write(a.out, {**provenance(), "task": a.task, "runs": a.runs, "bodies": len(bodies), "candidates": a.candidates,
                        "seed": a.seed, "duration": a.duration, "workers": a.workers, "cpu_below": a.cpu_below,
                        "timed": "one episode per body, one core, in process, model compiled from its MJCF",
-                       "groups": rows, "rules": rules})
+                       "groups": rows, "rules": rules,
+                       "body_seconds": [{"template": int(t), "seconds": float(x)} for t, x in zip(choice, seconds)]})
 
 
 if __name__ == "__main__":

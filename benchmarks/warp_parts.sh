@@ -11,13 +11,14 @@
 # within idle_release_s of the last), each starting with `source benchmarks/device_env.sh`, carry
 # .whl, then .wpa, then .wpb; the third joins, checks (.wpb/md5) and unpacks them. (.whl and .wpa
 # no longer fit one call beside the tree since session 28.)
-# If .wpa and .wpb are here and match .wpb/md5, they are split again without a download: run this
+# If .wpa and .wpb of this VERSION are here and match .wpb/md5, they are split again without a download: run this
 # again when a call refuses .wpb because the tree has grown.
 set -euo pipefail
 VERSION=${VERSION:-1.18.0}  # the version mujoco-mjx[warp] 3.17 pins
 MARGIN=${MARGIN:-6000000}  # bytes left for the tree to grow before .wpb must be split again
 work=$(mktemp -d)
-if [ -f .wpa/part.aa ] && [ -f .wpb/part.ab ] && [ -f .wpb/md5 ] \
+trap 'rm -rf "$work"' EXIT
+if [ -f .wpa/part.aa ] && [ -f .wpb/part.ab ] && [ -f .wpb/md5 ] && [ "$(cat .wpb/version 2>/dev/null)" = "$VERSION" ] \
         && [ "$(cat .wpa/part.aa .wpb/part.ab | md5sum | cut -d' ' -f1)" = "$(cat .wpb/md5)" ]; then
     cat .wpa/part.aa .wpb/part.ab > "$work/w.tar.xz"
 else
@@ -25,7 +26,7 @@ else
     mkdir "$work/site" && (cd "$work/site" && unzip -q "$work"/warp_lang-*.whl && rm -rf warp/bin/warp-clang.so warp/examples warp/tests)
     tar cf - -C "$work/site" . | xz -T0 -9 > "$work/w.tar.xz"
 fi
-tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
+tree=$(git ls-files -z | du -cb --files0-from=- | tail -1 | cut -f1)
 room=$(( 64 * 1024 * 1024 - tree - MARGIN - 100000 ))  # .wpb's md5 and the folders travel too
 total=$(stat -c %s "$work/w.tar.xz")
 first=$(( total - room ))
@@ -38,5 +39,5 @@ rm -rf .wpa .wpb && mkdir .wpa .wpb
 head -c "$first" "$work/w.tar.xz" > .wpa/part.aa
 tail -c +"$((first + 1))" "$work/w.tar.xz" > .wpb/part.ab
 mv "$work/md5" .wpb/md5
+echo "$VERSION" > .wpb/version
 du -sb .whl .wpa .wpb
-rm -rf "$work"

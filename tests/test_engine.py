@@ -529,3 +529,19 @@ def test_c_mujoco_workers_do_not_import_jax():
 
     code = "import sys, mjxevo.sim.cpu_pool; assert 'jax' not in sys.modules and 'warp' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_c_mujoco_jobs_cover_every_episode_once_in_small_jobs():
+    """`cpu_pool.job_rows`: every row of every body exactly once, in order, in jobs of about
+    total / (JOBS_PER_WORKER x workers) rows, none empty, none spanning two bodies."""
+    from mjxevo.sim.cpu_pool import JOBS_PER_WORKER, job_rows
+
+    for counts, workers in [((30,), 15), ((30, 30, 10), 15), ((30,) * 46, 15), ((7, 0, 3), 1), ((5,), 64)]:
+        jobs = job_rows(counts, workers)
+        per = max(1, -(-sum(counts) // (JOBS_PER_WORKER * workers)))
+        seen = [(i, r) for i, rows in jobs for r in range(rows.start, rows.stop)]
+        assert seen == [(i, r) for i, n in enumerate(counts) for r in range(n)]
+        assert all(0 < rows.stop - rows.start <= per for _, rows in jobs)
+    assert JOBS_PER_WORKER == 16  # the two counts below are worked out for it
+    assert len(job_rows((30,) * 46, 15)) == 46 * 5  # 1,380 episodes: 6 a job, five a body, 230 jobs for 15 workers
+    assert len(job_rows((30,), 15)) == 30  # one body's 30 episodes spread over every worker

@@ -43,18 +43,25 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
 
 
+# Jobs a worker gets, about: bodies' episodes differ in cost by 2x and more, and jobs of total/workers
+# left workers idle while others ran a body's last job (benchmarks/host_cost.py: 39.0 s against 30.4 s
+# spread evenly; 31.5 s at 16). Finer jobs cost no extra model compiles (each episode compiles its own).
+JOBS_PER_WORKER = 16
+
+
+def job_rows(counts: Sequence[int], workers: int) -> list[tuple[int, slice]]:
+    """(body index, its rows) per job: each body's `counts[i]` rows in chunks of about
+    total / (JOBS_PER_WORKER x workers), so that a few bodies with many rows still fill every worker."""
+    per = max(1, -(-sum(counts) // (JOBS_PER_WORKER * max(1, workers))))
+    return [(i, slice(start, min(start + per, n))) for i, n in enumerate(counts) for start in range(0, n, per)]
+
+
 def episode_jobs(bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, semantics: Semantics, physics: Physics,
                  duration: float, xml: Callable[[Body], str], workers: int) -> list[tuple[int, slice, tuple]]:
-    """(body index, its rows, job) for `episodes`: each body's rows in chunks of about total/workers,
-    so that a few bodies with many rows still fill every worker."""
-    per = max(1, -(-sum(len(p) for p in params) // max(1, workers)))
-    out = []
-    for i, (body, p) in enumerate(zip(bodies, params)):
-        text = xml(body)
-        for start in range(0, len(p), per):
-            rows = slice(start, min(start + per, len(p)))
-            out.append((i, rows, (body, p[rows], task, semantics, physics, duration, text)))
-    return out
+    """(body index, its rows, job) for `episodes`, cut by `job_rows`."""
+    texts = [xml(b) for b in bodies]
+    return [(i, rows, (bodies[i], params[i][rows], task, semantics, physics, duration, texts[i]))
+            for i, rows in job_rows([len(p) for p in params], workers)]
 
 
 def episodes(job: tuple) -> list[tuple[float, np.ndarray]]:
