@@ -37,12 +37,7 @@ def makespan(bodies: list[int], episodes: list[int], seconds: np.ndarray, worker
     """When the last of these bodies' episodes would finish on `workers` processes: the jobs that
     `cpu_pool.job_rows` cuts, handed out in order to the first free worker, as a process pool does."""
     free = [0.0] * workers
-    saved, cpu_pool.JOBS_PER_WORKER = cpu_pool.JOBS_PER_WORKER, jobs_per_worker
-    try:
-        jobs = cpu_pool.job_rows(episodes, workers)
-    finally:
-        cpu_pool.JOBS_PER_WORKER = saved
-    for k, rows in jobs:
+    for k, rows in cpu_pool.job_rows(episodes, workers, jobs_per_worker):
         w = int(np.argmin(free))
         free[w] += seconds[bodies[k]] * (rows.stop - rows.start)
     return max(free) if bodies else 0.0
@@ -71,9 +66,9 @@ def main() -> None:
     choice = engine.assign(bodies, episodes)
     seconds = np.empty(len(bodies))
     t_all = time.perf_counter()
-    for i, (body, rows) in enumerate(zip(bodies, params)):
+    for i, (body, p_body) in enumerate(zip(bodies, params)):
         t0 = time.perf_counter()
-        run_episode(body, rows[0], a.task, sem, physics, a.duration, model_xml=engine.mjcf(body))
+        run_episode(body, p_body[0], a.task, sem, physics, a.duration, model_xml=engine.mjcf(body))
         seconds[i] = time.perf_counter() - t0
         if (i + 1) % 100 == 0:
             print(f"{i + 1}/{len(bodies)} bodies timed, {time.perf_counter() - t_all:.0f} s", flush=True)

@@ -44,15 +44,15 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
 
 
 # Jobs a worker gets, about: bodies' episodes differ in cost by 2x and more, and jobs of total/workers
-# left workers idle while others ran a body's last job (benchmarks/host_cost.py: 39.0 s against 30.4 s
-# spread evenly; 31.5 s at 16). Finer jobs cost no extra model compiles (each episode compiles its own).
+# left workers idle while others ran a body's last job (host_cost_navigation_24_cpu.json: 46.0 s against
+# 34.1 s spread evenly; 35.4 s at 16). Finer jobs cost no extra model compiles (each episode compiles its own).
 JOBS_PER_WORKER = 16
 
 
-def job_rows(counts: Sequence[int], workers: int) -> list[tuple[int, slice]]:
+def job_rows(counts: Sequence[int], workers: int, jobs_per_worker: int = JOBS_PER_WORKER) -> list[tuple[int, slice]]:
     """(body index, its rows) per job: each body's `counts[i]` rows in chunks of about
-    total / (JOBS_PER_WORKER x workers), so that a few bodies with many rows still fill every worker."""
-    per = max(1, -(-sum(counts) // (JOBS_PER_WORKER * max(1, workers))))
+    total / (jobs_per_worker x workers), so that a few bodies with many rows still fill every worker."""
+    per = max(1, -(-sum(counts) // (jobs_per_worker * max(1, workers))))
     return [(i, slice(start, min(start + per, n))) for i, n in enumerate(counts) for start in range(0, n, per)]
 
 
