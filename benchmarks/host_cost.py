@@ -29,7 +29,7 @@ from provenance import write_json as _write  # noqa: E402
 from mjxevo.config import fast_physics, semantics  # noqa: E402
 from mjxevo.sim import cpu_pool  # noqa: E402
 from mjxevo.sim.cpu import run_episode  # noqa: E402
-from mjxevo.sim.engine import DEFAULT_GPU_MERGE_BELOW, GPU_LIBRARY, Engine  # noqa: E402
+from mjxevo.sim.engine import DEFAULT_GPU_MERGE_BELOW, GPU_LIBRARY, Engine, template_groups  # noqa: E402
 from mjxevo.sim.templates import TemplateLibrary  # noqa: E402
 
 
@@ -72,9 +72,7 @@ def main() -> None:
         seconds[i] = time.perf_counter() - t0
         if (i + 1) % 100 == 0:
             print(f"{i + 1}/{len(bodies)} bodies timed, {time.perf_counter() - t_all:.0f} s", flush=True)
-    groups: dict[int, list[tuple[int, int]]] = {}
-    for i, t in enumerate(choice):
-        groups.setdefault(t, []).extend((i, j) for j in range(episodes[i]))
+    groups = template_groups(choice, episodes)
     rows = []
     for t, eps in sorted(groups.items()):
         members = sorted({i for i, _ in eps})

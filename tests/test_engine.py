@@ -125,6 +125,16 @@ def test_chunks_of_a_group_run_pipelined_with_the_same_results(engine, golden, c
     monkeypatch.setattr(engine, "verbose", True)
     whole = engine.evaluate([golden], [p], "rotation", duration=1.0)
     assert capsys.readouterr().out.count("[mjxevo] ran template") == 3
+    # Each program's line: after the next program's call on MJX-JAX (asynchronous dispatch), right after
+    # its own call on MuJoCo Warp (the call returns once the program has run).
+    for key, program in list(engine._programs.items()):
+        monkeypatch.setitem(engine._programs, key, lambda batch, f=program: (print("[call]"), f(batch))[1])
+    for impl, order in (("jax", "C C R C R R"), ("warp", "C R C R C R")):
+        monkeypatch.setattr(engine, "impl", impl)
+        engine.evaluate([golden], [p], "rotation", duration=1.0)
+        lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith(("[call]", "[mjxevo] ran"))]
+        assert " ".join("C" if ln == "[call]" else "R" for ln in lines) == order, impl
+        assert [ln.split("(")[1].split()[0] for ln in lines if ln[1] == "m"] == ["8", "8", "3"], impl  # real episodes, in order
     monkeypatch.setattr(engine, "verbose", False)
     for rows in (slice(0, 8), slice(8, 16), slice(16, 19)):
         alone = engine.evaluate([golden], [p[rows]], "rotation", duration=1.0)

@@ -129,6 +129,15 @@ def enable_compilation_cache(path: str | Path | None = None) -> Path:
     return path
 
 
+def template_groups(templates: Sequence[int], counts: Sequence[int]) -> dict[int, list[tuple[int, int]]]:
+    """Each template's episodes, as (body, parameter row) pairs in body order: body i has counts[i]
+    episodes on templates[i]. One group is one program chain (`Engine.evaluate`, `Engine.offloaded`)."""
+    groups: dict[int, list[tuple[int, int]]] = {}
+    for i, (t, n) in enumerate(zip(templates, counts)):
+        groups.setdefault(int(t), []).extend((i, j) for j in range(n))
+    return groups
+
+
 @dataclasses.dataclass
 class EngineStats:
     compile_s: float = 0.0
@@ -542,12 +551,11 @@ class Engine:
         choice = list(templates) if templates is not None else self.assign(bodies, [len(p) for p in params])
         placements = [self.placement(b, t) for b, t in zip(bodies, choice)]
         self.stats.place_s += time.perf_counter() - t0
-        groups: dict[int, list[tuple[int, int]]] = {}
+        groups = template_groups([pl.template for pl in placements], [len(p) for p in params])
         mats = []  # per body, (n_i, 2n, 2n) CPG maps
-        for i, (body, pl, p) in enumerate(zip(bodies, placements, params)):
+        for body, p in zip(bodies, params):
             net = cpg_network(body)
             mats.append(rk4_map(np.stack([weight_matrix(net, row) for row in p])) if len(p) else None)
-            groups.setdefault(pl.template, []).extend((i, j) for j in range(len(p)))
         fitness = [np.empty(len(p)) for p in params]
         samples = [np.empty((len(p), schedule.num_samples, 7)) for p in params]
         # Bodies whose group runs on C MuJoCo; pinned templates keep every body on the engine.
@@ -582,19 +590,21 @@ class Engine:
         t1, t1_clock = time.perf_counter(), time.time()
         # MJX-JAX dispatch is asynchronous: each batch is built on the host while the device runs the
         # previous. (A MuJoCo Warp call returns only when its program has run: Warp's FFI callback
-        # launches every step from the host.) Verbose timing waits for a program only once the next is
-        # queued, so the device stays busy; each line is the time since the previous line (the first:
-        # since the first call returned), host work included.
+        # launches every step from the host.) Verbose timing on MJX-JAX waits for a program only once
+        # the next is queued, so the device stays busy; each line is the time since the previous line
+        # (the first: since the first call returned), host work included. On Warp each line follows its
+        # own call, which has already held the host for the program's run.
         cpu_jobs = self._submit_cpu([bodies[i] for i in on_cpu], [params[i] for i in on_cpu], task, duration) if on_cpu else []
+        lag = 0 if self.impl == "warp" else 1  # how many programs the verbose lines trail the calls
         try:
             outputs, done = [], 0.0
             for n, (key, _) in enumerate(work):
                 outputs.append(self._programs[key](built.pop(n) if n in built else batch(n)))
-                if n == 0:
+                if n == 0 and lag:
                     done = time.perf_counter() - t1
-                if self.verbose and n:
-                    report(n - 1)
-            if self.verbose and work:
+                if self.verbose and n >= lag:
+                    report(n - lag)
+            if self.verbose and work and lag:
                 report(len(work) - 1)
             outputs = [(np.asarray(f), np.asarray(s), np.asarray(x)) for f, s, x in outputs]
             cpu_finished, cpu_results = zip(*self._collect_cpu(cpu_jobs)) if cpu_jobs else ((), ())
