@@ -555,3 +555,9 @@ def test_c_mujoco_jobs_cover_every_episode_once_in_small_jobs():
     assert JOBS_PER_WORKER == 16  # the two counts below are worked out for it
     assert len(job_rows((30,) * 46, 15)) == 46 * 5  # 1,380 episodes: 6 a job, five a body, 230 jobs for 15 workers
     assert len(job_rows((30,), 15)) == 30  # one body's 30 episodes spread over every worker
+
+
+def test_template_groups_hold_every_episode_once_in_body_order():
+    groups = engine_module.template_groups([2, 0, 2, 1], [2, 1, 3, 0])
+    assert groups == {2: [(0, 0), (0, 1), (2, 0), (2, 1), (2, 2)], 0: [(1, 0)], 1: []}
+    assert sorted(p for eps in groups.values() for p in eps) == [(0, 0), (0, 1), (1, 0), (2, 0), (2, 1), (2, 2)]
