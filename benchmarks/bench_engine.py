@@ -97,12 +97,12 @@ def agreement(run: dict, cpu: dict) -> dict:
 
 
 def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax", cpu_below=None,
-               cpu_group_episodes=None):
+               cpu_group_episodes=None, cpu_group_share=None):
     from mjxevo.sim.engine import Engine
 
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or None, library=library,
                  verbose=verbose, merge_below=merge_below, impl=impl, cpu_below=cpu_below,
-                 cpu_group_episodes=cpu_group_episodes)
+                 cpu_group_episodes=cpu_group_episodes, cpu_group_share=cpu_group_share)
     t0 = time.perf_counter()
     try:
         res = eng.evaluate(bodies, params, task, duration=duration)
@@ -135,6 +135,7 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "merge_below": eng.merge_below,
         "cpu_below": eng.cpu_below,
         "cpu_group_episodes": eng.cpu_group_episodes,
+        "cpu_group_share": eng.cpu_group_share,
         "buckets": list(eng.buckets),
         "cpu_episodes": s2["cpu_episodes"],
         "on_cpu": list(res.on_cpu),  # bodies whose episodes ran on C MuJoCo (Engine.offloaded)
@@ -248,6 +249,8 @@ def main() -> None:
     p.add_argument("--cpu-below", type=int, nargs="*", default=[None], help="engine cpu_below values to time, in turn (default: the engine's)")
     p.add_argument("--cpu-group-episodes", type=int, nargs="*", default=[None],
                    help="engine cpu_group_episodes values to time, in turn (default: the engine's)")
+    p.add_argument("--cpu-group-share", type=float, nargs="*", default=[None],
+                   help="engine cpu_group_share values to time, in turn (default: the engine's)")
     p.add_argument("--once", action="store_true", help="one engine call (throughput from its wall time less compile time)")
     p.add_argument("--max-hinges", type=int, default=None, help="template library: most hinges of a template (default: the engine's for the backend)")
     p.add_argument("--slack", type=float, default=None, help="template library: hinge slack of the tiered cover")
@@ -296,10 +299,11 @@ def main() -> None:
         named = {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS, "warp8k": warp8k, "warp16k": WARP_BUCKETS,  # warp16k: the old name
                  "warp32k": warp32k}
         sets = [(n, named[n]) for n in a.bucket_sets] if a.bucket_sets else [(None, a.buckets)]
-        for impl, (bn, bs), mb, cb, cg in [(i, b, m, c, g) for i in a.impl for b in sets for m in a.merge_below for c in a.cpu_below
-                                           for g in a.cpu_group_episodes]:
+        for impl, (bn, bs), mb, cb, cg, sh in [(i, b, m, c, g, h) for i in a.impl for b in sets for m in a.merge_below
+                                               for c in a.cpu_below for g in a.cpu_group_episodes for h in a.cpu_group_share]:
             runs.append({"bucket_set": bn, **engine_run(bodies, params, a.task, physics, duration, bs, library, repeat=not a.once,
-                                                        merge_below=mb, impl=impl, cpu_below=cb, cpu_group_episodes=cg)})
+                                                        merge_below=mb, impl=impl, cpu_below=cb, cpu_group_episodes=cg,
+                                                        cpu_group_share=sh)})
             print("engine:", json.dumps({k: v for k, v in runs[-1].items() if k != "fitness"}), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs

@@ -104,6 +104,7 @@ def main() -> None:
                    help="start no RevDE round after this many seconds; estimate the unfinished generation")
     p.add_argument("--cpu-below", type=int, default=None, help="the configs' offload.cpu_below (default: theirs)")
     p.add_argument("--cpu-group-episodes", type=int, default=None, help="the configs' offload.cpu_group_episodes (default: theirs)")
+    p.add_argument("--cpu-group-share", type=float, default=None, help="the configs' offload.cpu_group_share (default: theirs)")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     if a.generations < 1:
@@ -117,7 +118,8 @@ def main() -> None:
     configs = [load_experiment(c) for c in a.configs]
     if a.engine:
         configs = [dataclasses.replace(c, engine=a.engine) for c in configs]
-    options = {k: v for k, v in (("cpu_below", a.cpu_below), ("cpu_group_episodes", a.cpu_group_episodes)) if v is not None}
+    options = {k: v for k, v in (("cpu_below", a.cpu_below), ("cpu_group_episodes", a.cpu_group_episodes),
+                                 ("cpu_group_share", a.cpu_group_share)) if v is not None}
     if options:  # through the configs' offload, as a run's config would set it
         configs = [dataclasses.replace(c, offload=dataclasses.replace(c.offload, **options)) for c in configs]
     runs = [(c, s) for c in configs for s in parse_seeds(a.seeds)]
@@ -156,7 +158,7 @@ def main() -> None:
             engine = make_engine(c, verbose=True)
             engines[engine_key(c)] = RoundTimer(engine, f"{c.engine}#{len(engines)}", rounds, deadline, after_round)
             result.setdefault("engine_options", {})[engines[engine_key(c)].name] = {
-                k: getattr(engine, k) for k in ("cpu_below", "cpu_group_episodes", "buckets") if hasattr(engine, k)}
+                k: getattr(engine, k) for k in ("cpu_below", "cpu_group_episodes", "cpu_group_share", "buckets") if hasattr(engine, k)}
     # the learning groups of a generation (Sweep.step's) and their rounds: RoundTimer keys a round by
     # engine, task and duration, so two groups that differ only in learning settings would mix
     groups, learning = {}, {}

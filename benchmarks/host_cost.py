@@ -10,6 +10,8 @@ before session 28). Host only: no GPU, no JAX program.
 
     python benchmarks/host_cost.py --task navigation --runs 24 --duration 4 \\
         --cpu-group-episodes 512 1536 2560 --out benchmarks/results/host_cost_navigation_24_cpu.json
+    python benchmarks/host_cost.py --task navigation --runs 40 --duration 1 --cpu-group-share 0.1 \\
+        --cpu-group-episodes 512 1536 2560 --out benchmarks/results/host_cost_navigation_40_share_cpu.json
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=15, help="C MuJoCo worker processes (a 16-core GPU host: 15)")
     p.add_argument("--cpu-below", type=int, default=4)
     p.add_argument("--cpu-group-episodes", type=int, nargs="+", default=[512, 1536, 2560])
+    p.add_argument("--cpu-group-share", type=float, default=0.0,
+                   help="the engine's cpu_group_share beside each --cpu-group-episodes (GPU default since session 30: 0.1)")
     p.add_argument("--out", type=Path)
     a = p.parse_args()
     if a.workers < 1 or a.duration <= 0:
@@ -61,7 +65,8 @@ def main() -> None:
     bodies, _, params = workload(a.runs * a.bodies, a.candidates, a.seed)
     physics, sem = fast_physics(a.task), semantics("reference")
     engine = Engine(physics=physics, semantics=sem, library=TemplateLibrary.build(*GPU_LIBRARY), cache_dir=False,
-                    merge_below=DEFAULT_GPU_MERGE_BELOW, cpu_below=a.cpu_below, cpu_group_episodes=0)  # the GPU's grouping
+                    merge_below=DEFAULT_GPU_MERGE_BELOW, cpu_below=a.cpu_below, cpu_group_episodes=0,
+                    cpu_group_share=a.cpu_group_share)  # the GPU's grouping
     episodes = [len(x) for x in params]
     choice = engine.assign(bodies, episodes)
     seconds = np.empty(len(bodies))
@@ -92,12 +97,13 @@ def main() -> None:
         on_cpu = sorted({i for t in off for i, _ in groups[t]})
         counts = [episodes[i] for i in on_cpu]
         host = {jpw: makespan(on_cpu, counts, seconds, a.workers, jpw) for jpw in (1, cpu_pool.JOBS_PER_WORKER)}
-        rules.append({"cpu_group_episodes": cg, "offloaded": sorted(off),
+        rules.append({"cpu_group_episodes": cg, "cpu_group_share": a.cpu_group_share,
+                      "budget": engine.offload_budget(sum(episodes)), "offloaded": sorted(off),
                       "host_s": host[cpu_pool.JOBS_PER_WORKER], "host_s_one_job_per_worker": host[1],
                       "host_s_even": sum(by_template[t]["host_s"] for t in off),
                       "episodes": sum(by_template[t]["episodes"] for t in off)})
         r = rules[-1]
-        print(f"cpu_group_episodes {cg}: templates {sorted(off)} on C MuJoCo, {r['episodes']} episodes, on {a.workers} "
+        print(f"cpu_group_episodes {cg} (share {a.cpu_group_share:g}, budget {r['budget']}): templates {sorted(off)} on C MuJoCo, {r['episodes']} episodes, on {a.workers} "
               f"workers {r['host_s']:.1f} s ({r['host_s_one_job_per_worker']:.1f} s in jobs of total/workers as "
               f"before session 28, {r['host_s_even']:.1f} s spread evenly)", flush=True)
     if a.out:

@@ -379,19 +379,23 @@ class LearningConfig:
 @dataclasses.dataclass(frozen=True)
 class OffloadConfig:
     """Which template groups of an MJX engine call run on C MuJoCo workers instead (`Engine.offloaded`);
-    None keeps the engine's default for the backend (GPU: 4 and 512; CPU: 0 and 0). Ignored by
-    `engine: cpu`. Set both to 0 on a GPU machine with few cores."""
+    None keeps the engine's default for the backend (GPU: 4, 1,536 and 0.1; CPU: 0, 0 and 0). Ignored
+    by `engine: cpu`. Set `cpu_below` and `cpu_group_episodes` to 0 on a GPU machine with few cores
+    (0 `cpu_group_episodes` ignores the share)."""
 
     cpu_below: int | None = None  # groups of fewer bodies
     cpu_group_episodes: int | None = None  # then the groups but the largest, up to this many episodes
+    cpu_group_share: float | None = None  # ... or this share of the call's episodes, if more
 
     def __post_init__(self) -> None:
         for name in ("cpu_below", "cpu_group_episodes"):
             value = getattr(self, name)
             if value is not None and value < 0:
                 raise ConfigError(f"offload.{name} must be >= 0, got {value}")
+        if self.cpu_group_share is not None and not 0.0 <= self.cpu_group_share <= 1.0:
+            raise ConfigError(f"offload.cpu_group_share must be between 0 and 1, got {self.cpu_group_share}")
 
-    def engine_options(self) -> dict[str, int]:
+    def engine_options(self) -> dict[str, int | float]:
         return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
 
 
@@ -421,6 +425,8 @@ class ExperimentConfig:
         d = dataclasses.asdict(self)
         if self.offload == OffloadConfig():  # the default is not stored: runs made before the field resume
             del d["offload"]
+        elif self.offload.cpu_group_share is None:  # likewise for this later field (session 30)
+            del d["offload"]["cpu_group_share"]
         return d
 
 

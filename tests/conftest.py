@@ -28,11 +28,13 @@ def golden() -> Body:
 def _engine_programs_on_a_gpu_backend_too():
     """On a GPU backend the engine's defaults send small template groups, and so nearly every test's
     one-body call, to C MuJoCo, and the tests of its programs would compare C MuJoCo with itself.
-    Tests of that offload set `cpu_below` / `cpu_group_episodes` themselves. (On CPU both are 0.)
+    Tests of that offload set `cpu_below` / `cpu_group_episodes` / `cpu_group_share` themselves. (On
+    CPU all are 0.)
     Session-scoped, so that the module-scoped engine fixtures, set up first, see it too."""
     from mjxevo.sim import engine
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(engine, "DEFAULT_GPU_CPU_BELOW", 0)
         mp.setattr(engine, "DEFAULT_GPU_CPU_GROUP_EPISODES", 0)
+        mp.setattr(engine, "DEFAULT_GPU_CPU_GROUP_SHARE", 0.0)
         yield

@@ -142,6 +142,8 @@ def test_experiment_configs_ship_for_all_conditions():
         ("offload: {cpu_below: -1}\n", "offload.cpu_below must be >= 0"),
         ("offload: {cpu_group_episodes: many}\n", "offload.cpu_group_episodes: expected an integer"),
         ("offload: {cpu_episodes: 3}\n", "unknown field.*cpu_episodes"),
+        ("offload: {cpu_group_share: 1.5}\n", "offload.cpu_group_share must be between 0 and 1"),
+        ("offload: {cpu_group_share: half}\n", "offload.cpu_group_share: expected a number"),
     ],
 )
 def test_bad_experiment_configs_name_the_field(tmp_path, extra, message):
@@ -170,6 +172,10 @@ def test_offload_reaches_the_engine_and_only_a_set_one_is_stored(tmp_path):
     assert engine_key(set_) != engine_key(default)
     engine = make_engine(set_, cache_dir=False)
     assert (engine.cpu_below, engine.cpu_group_episodes) == (2, 0)
+    path.write_text(EXPERIMENT + "engine: mjx\noffload: {cpu_group_episodes: 0, cpu_group_share: 0.25}\n")
+    share = load_experiment(path)
+    assert share.to_dict()["offload"] == {"cpu_below": None, "cpu_group_episodes": 0, "cpu_group_share": 0.25}
+    assert make_engine(share, cache_dir=False).cpu_group_share == 0.25
     assert make_engine(set_, cache_dir=False, cpu_below=5).cpu_below == 5  # a benchmark's option wins
 
 

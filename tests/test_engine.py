@@ -512,7 +512,7 @@ def test_small_template_groups_run_on_c_mujoco_beside_the_programs(library, gold
 def test_offloaded_groups(library):
     """`Engine.offloaded`: groups of fewer than `cpu_below` bodies; then all but the group with the most
     episodes, smallest first, while all offloaded episodes (the small groups' too) total at most
-    `cpu_group_episodes`."""
+    `cpu_group_episodes`, or `cpu_group_share` of the call's episodes where that is more."""
     def groups(*sizes):  # template -> (bodies, episodes each)
         return {ti: [(ti * 100 + i, j) for i in range(b) for j in range(e)] for ti, (b, e) in enumerate(sizes)}
 
@@ -528,8 +528,20 @@ def test_offloaded_groups(library):
     assert off(g, 0, 9) == [] and off(g, 0, 39) == [3] and off(g, 0, 40) == [3, 0]
     assert off(g, 9, 0) == [0, 1, 2, 3]  # every group small: all on C MuJoCo, as before
     assert off(groups((2, 10), (4, 5)), 0, 100) == [0]  # equal episodes: the higher template stays
+
+    def off_share(gs, cap, share):
+        return Engine(library=library, cache_dir=False, cpu_below=2, cpu_group_episodes=cap,
+                      cpu_group_share=share).offloaded(gs)
+
+    # 170 episodes: a share of 0.2 allows 34, 0.25 floor(42.5) = 42, 0.5 85; the larger budget counts
+    assert off_share(g, 1, 0.2) == [3] and off_share(g, 1, 0.25) == [3, 0] and off_share(g, 1, 0.5) == [3, 0]
+    assert off_share(g, 90, 0.25) == [3, 0, 1] and off_share(g, 1, 1.0) == [3, 0, 1]
+    assert off_share(g, 0, 1.0) == [3]  # 0 episodes: the groups beside the largest stay, whatever the share
+    assert Engine(library=library, cache_dir=False, cpu_group_episodes=7, cpu_group_share=0.1).offload_budget(100) == 10
     with pytest.raises(ValueError, match="cpu_group_episodes"):
         Engine(library=library, cache_dir=False, cpu_group_episodes=-1)
+    with pytest.raises(ValueError, match="cpu_group_share"):
+        Engine(library=library, cache_dir=False, cpu_group_share=1.5)
 
 
 def test_c_mujoco_workers_do_not_import_jax():

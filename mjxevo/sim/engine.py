@@ -17,11 +17,12 @@ fields are Warp's per-world model fields, and Warp's kernels are cached next to 
 
 `cpu_below` (default 4 on a GPU, 0 on a CPU): a template group of fewer bodies runs on C MuJoCo worker
 processes (`cpu_pool`, `cpu_workers` of them) while the programs run, since on a GPU a small group's
-program takes about as long as a large one's. `cpu_group_episodes` (default 512 on a GPU, 0 on a CPU):
-the small groups always go; of the others, all but the one with the most episodes join them,
-smallest first, while all the episodes sent there, the small groups' included, total at most this
-many (`Engine.offloaded`). Call `close()` (or use the engine as a context manager) to stop the
-workers.
+program takes about as long as a large one's. `cpu_group_episodes` (default 1,536 on a GPU, 0 on a
+CPU) and `cpu_group_share` (0.1 on a GPU, 0 on a CPU): the small groups always go; of the others, all
+but the one with the most episodes join them, smallest first, while all the episodes sent there, the
+small groups' included, total at most the larger of `cpu_group_episodes` and that share of the call's
+episodes (`Engine.offloaded`; 0 `cpu_group_episodes` turns this off). Call `close()` (or use the
+engine as a context manager) to stop the workers.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import math
 import os
 import threading
 import time
@@ -98,7 +100,16 @@ DEFAULT_GPU_CPU_BELOW = 4
 # navigation, 0.13-0.19 s for 30 s of rotation; timed on one core), about what the GPU's chain of
 # the largest group takes at its fastest, and they run beside it. A count of episodes, not of
 # workers, so that a run takes the same path (and gets the same results) on any core count.
-DEFAULT_GPU_CPU_GROUP_EPISODES = 512
+# 512 until session 30. A study-sized navigation round (24 runs, 18,000 episodes) ran in 34.7 s at
+# 1,536 against 43.7 s at 512, the host's 1,380 episodes finishing at 23 s
+# (offload_navigation_round24_warp_h100.json); benchmarks/host_cost.py had put it at -15 to -21 %.
+DEFAULT_GPU_CPU_GROUP_EPISODES = 1536
+# A large round's chain of the largest group grows with the round, and so does the host's room beside
+# it: the budget is also at least this share of the call's episodes. 15 workers run an episode about
+# 10x as slowly as a round's GPU throughput (H100: 16.7 against 1.6 ms per 4-s navigation episode), so
+# the host keeps up with about a tenth; at 40 runs (30,000 episodes) that takes the 20-hinge group of
+# 2,010 beside the small ones (host_cost_navigation_40_cpu.json), as 1,536 does at 24 runs.
+DEFAULT_GPU_CPU_GROUP_SHARE = 0.1
 # Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
 # many). Each call costs a host callback; MJXEVO_WARP_STEPS_PER_CALL overrides it for benchmarks.
 WARP_STEPS_PER_CALL = 1
@@ -318,6 +329,7 @@ class Engine:
         cpu_below: int | None = None,
         cpu_workers: int | None = None,
         cpu_group_episodes: int | None = None,
+        cpu_group_share: float | None = None,
     ):
         if impl not in IMPLS:
             raise ValueError(f"engine impl must be one of {IMPLS}, got {impl!r}")
@@ -348,8 +360,12 @@ class Engine:
         self.cpu_below = cpu_below if cpu_below is not None else (0 if on_cpu_backend else DEFAULT_GPU_CPU_BELOW)
         self.cpu_group_episodes = (cpu_group_episodes if cpu_group_episodes is not None
                                    else 0 if on_cpu_backend else DEFAULT_GPU_CPU_GROUP_EPISODES)
+        self.cpu_group_share = (float(cpu_group_share) if cpu_group_share is not None
+                                else 0.0 if on_cpu_backend else DEFAULT_GPU_CPU_GROUP_SHARE)
         if self.cpu_below < 0 or self.cpu_group_episodes < 0:
             raise ValueError(f"cpu_below and cpu_group_episodes must be >= 0, got {self.cpu_below} and {self.cpu_group_episodes}")
+        if not 0.0 <= self.cpu_group_share <= 1.0:
+            raise ValueError(f"cpu_group_share must be between 0 and 1, got {self.cpu_group_share}")
         self.cpu_workers = cpu_workers or cpu_pool.default_workers(spare=1)  # one core stays with this process's host loop
         self._cpu_pool = None
         self.stats = EngineStats()
@@ -642,18 +658,27 @@ class Engine:
         """The template groups (template -> its (body, row) episodes) that run on C MuJoCo: those of
         fewer than `cpu_below` bodies, always; then, of the rest, all but the one with the most
         episodes, smallest first, while all the episodes offloaded, the small groups' included,
-        total at most `cpu_group_episodes` (so that the workers' share stays about one GPU chain's
+        total at most `offload_budget` (so that the workers' share stays about one GPU chain's
         time unless the small groups alone exceed it). Depends only on the groups, so a run takes
         the same path on any machine."""
         small = [ti for ti, eps in groups.items() if len({i for i, _ in eps}) < self.cpu_below]
         rest = sorted((len(eps), ti) for ti, eps in groups.items() if ti not in small)
         total = sum(len(groups[ti]) for ti in small)
+        budget = self.offload_budget(sum(len(eps) for eps in groups.values()))
         for n, ti in rest[:-1]:  # the last, with the most episodes (ties: the highest index), stays
-            if total + n > self.cpu_group_episodes:
+            if total + n > budget:
                 break
             total += n
             small.append(ti)
         return small
+
+    def offload_budget(self, episodes: int) -> int:
+        """How many of a call's `episodes` the groups beside the largest may send to C MuJoCo
+        (`offloaded`): `cpu_group_episodes`, or `cpu_group_share` of them if that is more. 0
+        `cpu_group_episodes` keeps those groups on the engine whatever the share, as before the share."""
+        if self.cpu_group_episodes == 0:
+            return 0
+        return max(self.cpu_group_episodes, math.floor(self.cpu_group_share * episodes))
 
     def _submit_cpu(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float) -> list:
         """Start the episodes of `bodies` on C MuJoCo worker processes (their exact models, no template);
