@@ -5,7 +5,10 @@ template that holds it: the latency/throughput curve that decides template mergi
     python benchmarks/bench_step.py --templates 1 --max-hinges 20 --slack 10 --mcp 0 64 --batches 1024 --out cap.json
 
 `--mcp` times each batch under several `max_contact_points` caps (0: none), the fast profile's
-contact-cap decision; `--templates` names library templates instead of `--which`.
+contact-cap decision; `--templates` names library templates instead of `--which`. `--start-at`
+holds each timed call until a wall-clock time (after its untimed first call), so that processes
+started together time the same seconds: whether two latency-bound chains in two processes on one GPU
+overlap (`gpu_suite.sh` step `warp_two_procs`).
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ def main() -> None:
     p.add_argument("--max-hinges", type=int, default=12, help="template library: most hinges of a template")
     p.add_argument("--slack", type=float, default=0.34, help="template library: hinge slack of the tiered cover")
     p.add_argument("--impl", nargs="+", default=["jax"], choices=["jax", "warp"], help="MJX implementations to time, in turn")
+    p.add_argument("--start-at", type=float, default=None,
+                   help="Unix time before which no timed call starts (the row records how long it waited, or how late it was)")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     import jax
@@ -78,13 +83,19 @@ def main() -> None:
                 compile_s = eng.stats.compile_s - c0
                 steps0 = eng.stats.physics_steps
                 n_captures = captures["n"] if captures else 0
+                waited = a.start_at - time.time() if a.start_at is not None else None
+                if waited is not None and waited > 0:
+                    time.sleep(waited)
+                started = time.time()
                 t0 = time.perf_counter()
                 res = eng.evaluate([body], [params], a.task, duration=a.duration, templates=[ti])
                 wall = time.perf_counter() - t0
                 steps = eng.stats.physics_steps - steps0
                 row = {"impl": impl, "template": ti, "which": which, "hinges": tpl.num_hinges, "geoms": tpl.num_geoms, "batch": b,
                        "max_contact_points": physics.max_contact_points, "compile_s": compile_s, "first_call_s": first,
-                       "wall_s": wall, "steps_per_s": steps / wall, "step_latency_us": 1e6 * wall / (steps / b),
+                       "wall_s": wall, "started_unix": started, "ended_unix": started + wall,
+                       "start_wait_s": waited,  # < 0: this call came that late to --start-at
+                       "steps_per_s": steps / wall, "step_latency_us": 1e6 * wall / (steps / b),
                        "fitness_mean": float(np.mean(res.fitness[0])), "fitness_head": [float(x) for x in res.fitness[0][:8]],
                        "dropped": eng.stats.dropped, "warp_steps_per_call": eng.warp_steps_per_call if impl == "warp" else None,
                        "warp_graph_mode": os.environ.get("MJXEVO_WARP_GRAPH_MODE", "WARP") if impl == "warp" else None,
