@@ -108,7 +108,7 @@ DEFAULT_GPU_CPU_GROUP_EPISODES = 1536
 # it: the budget is also at least this share of the call's episodes. 15 workers run an episode about
 # 10x as slowly as a round's GPU throughput (H100: 16.7 against 1.6 ms per 4-s navigation episode), so
 # the host keeps up with about a tenth; at 40 runs (30,000 episodes) that takes the 20-hinge group of
-# 2,010 beside the small ones (host_cost_navigation_40_cpu.json), as 1,536 does at 24 runs.
+# 2,010 beside the small ones (host_cost_navigation_40_share_cpu.json), as 1,536 does at 24 runs.
 DEFAULT_GPU_CPU_GROUP_SHARE = 0.1
 # Physics steps per MuJoCo Warp FFI call (`warp_steps`; a tick's steps go in calls of at most this
 # many). Each call costs a host callback; MJXEVO_WARP_STEPS_PER_CALL overrides it for benchmarks.
