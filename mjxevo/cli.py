@@ -153,6 +153,17 @@ def _sweep(runs, out: Path, args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from mjxevo.report import results_path, write_report
+
+    out = args.out if args.out is not None else results_path(args.results[0]).parent / "report"
+    report = write_report(args.results, out, plots=not args.no_plots)
+    for c in report["conditions"]:
+        print(json.dumps(c))
+    print(f"report: {out} ({len(report['files'])} files)", file=sys.stderr)
+    return 0
+
+
 def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -205,6 +216,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output directory (default runs/sweep)")
     _add_run_args(p)
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("report", help="the paper's figures and CSV tables from results files", description="Average each condition's runs (config name, all seeds) over generations with 95 % bands (±1.96 SE over runs), box the last generation's population, draw the navigation runs' best paths; write fitness_by_generation.csv, population.csv and PNG figures to OUT, and print the last generation per condition as JSON.")
+    p.add_argument("results", type=Path, nargs="+", help="results.sqlite files, or the run/sweep folders holding them")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: report/ beside the first results file)")
+    p.add_argument("--no-plots", action="store_true", help="CSV tables only")
+    p.set_defaults(func=cmd_report)
     return parser
 
 

@@ -527,6 +527,32 @@ class ResultsDB:
         ).fetchall()
         return [int(r[0]) for r in rows]
 
+    def members(self, run_id: int) -> list[dict[str, Any]]:
+        """Every population member of every generation of a run, by generation and rank, without the
+        genomes: generation, rank, individual_id, generation_born, starting_fitness, final_fitness,
+        num_hinges and the descriptors (NULL reads as NaN)."""
+        self._check_run(run_id)
+        rows = self._conn.execute(
+            "SELECT p.generation, p.rank, i.individual_id, i.generation_born, i.starting_fitness, i.final_fitness, "
+            "i.num_hinges, " + ", ".join(f"i.{k}" for k in DESCRIPTOR_KEYS) + " "
+            "FROM population p JOIN individuals i USING (run_id, individual_id) "
+            "WHERE p.run_id = ? ORDER BY p.generation, p.rank",
+            (run_id,),
+        ).fetchall()
+        return [
+            dict(
+                generation=int(r[0]),
+                rank=int(r[1]),
+                individual_id=int(r[2]),
+                generation_born=int(r[3]),
+                starting_fitness=_unreal(r[4]),
+                final_fitness=_unreal(r[5]),
+                num_hinges=int(r[6]),
+                **{k: (int(v) if k in _INTEGER_DESCRIPTORS else _unreal(v)) for k, v in zip(DESCRIPTOR_KEYS, r[7:])},
+            )
+            for r in rows
+        ]
+
     def individual(self, run_id: int, individual_id: int) -> IndividualRecord:
         row = self._conn.execute(
             f"SELECT {_INDIVIDUAL_COLUMNS} FROM individuals WHERE run_id = ? AND individual_id = ?",

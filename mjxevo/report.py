@@ -1,0 +1,390 @@
+"""The paper's figures from results databases (SPEC §8.3), and the tables behind them as CSV.
+
+A *condition* is a config name (e.g. `navigation-asexual-darwinian-reference`); its runs are that
+config's seeds, from one results file or several (a study run as several sweeps). Per condition and
+generation the report averages, over runs, each run's population mean and best final fitness
+(the `generations` table) with 95 % bands of ±1.96 standard errors over runs (SE = sample standard
+deviation / √n), as the paper's curves; it draws the last generation's final fitness of all
+population members pooled over runs as boxplots with the mean as a red dot, and, for navigation, each
+run's best robot's path in the last generation with the two targets. The last generation of a
+condition is the last that every one of its runs has reached, so that a sweep still running is
+compared at equal age.
+
+Non-finite values (NaN, ±∞; SPEC §0 row 20) are left out of every mean and band and counted.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjxevo.store import DESCRIPTOR_KEYS, ResultsDB, ResultsDBError
+from mjxevo.store.files import atomic_write
+from mjxevo.tasks import NAVIGATION_TARGETS, TARGET_RANGE
+
+Z95 = 1.96  # the paper's band: mean ± 1.96·SE
+RESULTS_FILE = "results.sqlite"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunData:
+    """One run's per-generation summary and its population members, read from a results file."""
+
+    path: Path
+    run_id: int
+    condition: str  # the config's name
+    seed: int
+    config: dict[str, Any]
+    generations: np.ndarray  # (G,) int, 0..G-1
+    mean_final: np.ndarray  # (G,) population mean final fitness (finite members)
+    best_final: np.ndarray  # (G,) population best final fitness
+    members: tuple[dict[str, Any], ...]  # ResultsDB.members rows
+    trajectories: dict[int, np.ndarray]  # generation -> (S, 7) samples of its best robot
+
+
+@dataclasses.dataclass(frozen=True)
+class Condition:
+    name: str
+    task: str
+    brain_reproduction: str
+    inheritance: str
+    profile: str
+    runs: tuple[RunData, ...]
+
+    @property
+    def last_generation(self) -> int:
+        """The last generation every run of the condition has written."""
+        return min(int(r.generations[-1]) for r in self.runs)
+
+
+def results_path(path: str | Path) -> Path:
+    """A results file, or the `results.sqlite` of a run's or sweep's output folder."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / RESULTS_FILE
+    if not p.is_file():
+        raise ResultsDBError(f"{path}: no such results file (expected {RESULTS_FILE} or a folder holding it)")
+    if p.stat().st_size == 0:
+        raise ResultsDBError(f"{p}: empty file, not an mjxevo results database")
+    return p
+
+
+def load_runs(paths: Sequence[str | Path]) -> list[RunData]:
+    """Every run of every file, in file then run order. A run (name and seed) in two files is an error,
+    as is a file without runs or a run without generations."""
+    if not paths:
+        raise ValueError("no results files given")
+    runs: list[RunData] = []
+    seen: dict[tuple[str, int], Path] = {}
+    for given in paths:
+        path = results_path(given)
+        with ResultsDB(path) as db:
+            stored = db.runs()
+            if not stored:
+                raise ResultsDBError(f"{path}: holds no runs")
+            for r in stored:
+                condition = str(r["config"].get("name", r["name"].split("/")[0]))
+                key = (condition, int(r["seed"]))
+                if key in seen:
+                    raise ResultsDBError(
+                        f"{path}: run {r['name']!r} (config {condition!r}, seed {key[1]}) is also in {seen[key]}; "
+                        "give each run once"
+                    )
+                seen[key] = path
+                gens = db.generations(r["run_id"])
+                if not gens:
+                    raise ResultsDBError(f"{path}: run {r['name']!r} has no generations written yet")
+                trajectories = {}
+                for g in gens:
+                    t = db.trajectory(r["run_id"], g["generation"])
+                    if t is not None:
+                        trajectories[g["generation"]] = t[1]
+                runs.append(
+                    RunData(
+                        path=path,
+                        run_id=int(r["run_id"]),
+                        condition=condition,
+                        seed=int(r["seed"]),
+                        config=r["config"],
+                        generations=np.array([g["generation"] for g in gens], dtype=np.int64),
+                        mean_final=np.array([g["mean_final_fitness"] for g in gens], dtype=np.float64),
+                        best_final=np.array([g["best_final_fitness"] for g in gens], dtype=np.float64),
+                        members=tuple(db.members(r["run_id"])),
+                        trajectories=trajectories,
+                    )
+                )
+    return runs
+
+
+def conditions(runs: Sequence[RunData]) -> list[Condition]:
+    """The runs grouped by config name, in first-seen order, runs by seed. Runs of one condition whose
+    task, brain reproduction, inheritance or profile differ are an error (they would be averaged
+    together); other config differences (engine, physics) are reported on stderr."""
+    grouped: dict[str, list[RunData]] = {}
+    for r in runs:
+        grouped.setdefault(r.condition, []).append(r)
+    out = []
+    for name, rs in grouped.items():
+        rs.sort(key=lambda r: r.seed)
+        first = rs[0].config
+        for r in rs[1:]:
+            differ = sorted(k for k in set(first) | set(r.config) if first.get(k) != r.config.get(k))
+            design = [k for k, a, b in zip(_DESIGN, _design(first), _design(r.config)) if a != b]
+            if design:
+                raise ResultsDBError(
+                    f"{r.path}: run {name!r} seed {r.seed} differs from seed {rs[0].seed} ({rs[0].path}) in "
+                    f"{', '.join(design)}; a condition's runs must share them"
+                )
+            if differ:
+                print(
+                    f"mjxevo report: warning: {name!r} seed {r.seed} differs from seed {rs[0].seed} in "
+                    f"{', '.join(differ)}; averaged together",
+                    file=sys.stderr,
+                )
+        out.append(Condition(name, *_design(first), runs=tuple(rs)))
+    return out
+
+
+_DESIGN = ("task", "brain_reproduction", "inheritance", "profile")
+
+
+def _design(config: dict[str, Any]) -> tuple[str, str, str, str]:
+    # A stored config holds the profile in its semantics (ExperimentConfig.to_dict).
+    profile = config.get("profile", config.get("semantics", {}).get("profile", "?"))
+    return str(config["task"]), str(config["brain_reproduction"]), str(config["inheritance"]), str(profile)
+
+
+def mean_ci95(values: Sequence[float] | np.ndarray) -> tuple[float, float, int, int]:
+    """(mean, half width of the ±1.96·SE band, finite count, non-finite count) of the finite values.
+    The band is NaN below two finite values, the mean NaN with none."""
+    v = np.asarray(values, dtype=np.float64)
+    finite = v[np.isfinite(v)]
+    n, bad = int(finite.size), int(v.size - finite.size)
+    if n == 0:
+        return math.nan, math.nan, 0, bad
+    mean = float(finite.mean())
+    half = Z95 * float(finite.std(ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+    return mean, half, n, bad
+
+
+def fitness_by_generation(cond: Condition) -> list[dict[str, Any]]:
+    """One row per generation that at least one run has: the run means of the population mean and best
+    final fitness, their bands, and how many runs gave finite values."""
+    last = max(int(r.generations[-1]) for r in cond.runs)
+    rows = []
+    for g in range(last + 1):
+        means = [r.mean_final[r.generations == g][0] for r in cond.runs if g in r.generations]
+        bests = [r.best_final[r.generations == g][0] for r in cond.runs if g in r.generations]
+        m, m_ci, n, m_bad = mean_ci95(means)
+        b, b_ci, _, b_bad = mean_ci95(bests)
+        finite_bests = [x for x in bests if np.isfinite(x)]
+        rows.append(
+            dict(
+                condition=cond.name,
+                task=cond.task,
+                profile=cond.profile,
+                brain_reproduction=cond.brain_reproduction,
+                inheritance=cond.inheritance,
+                generation=g,
+                runs=len(means),
+                mean_final_fitness=m,
+                mean_ci95=m_ci,
+                best_final_fitness=b,
+                best_ci95=b_ci,
+                best_of_runs=float(max(finite_bests)) if finite_bests else math.nan,
+                nonfinite_runs=max(m_bad, b_bad),
+            )
+        )
+    return rows
+
+
+def last_population(cond: Condition) -> np.ndarray:
+    """Final fitness of every population member of the condition's last generation, pooled over runs
+    (non-finite values included; callers filter)."""
+    g = cond.last_generation
+    return np.array(
+        [m["final_fitness"] for r in cond.runs for m in r.members if m["generation"] == g], dtype=np.float64
+    )
+
+
+def population_rows(cond: Condition) -> list[dict[str, Any]]:
+    """Every population member of every generation of every run, with its fitness before and after
+    learning (the authors' 'before', 'after' and 'learning_delta' columns) and its descriptors."""
+    rows = []
+    for r in cond.runs:
+        for m in r.members:
+            rows.append(
+                dict(
+                    condition=cond.name,
+                    seed=r.seed,
+                    generation=m["generation"],
+                    rank=m["rank"],
+                    individual_id=m["individual_id"],
+                    generation_born=m["generation_born"],
+                    starting_fitness=m["starting_fitness"],
+                    final_fitness=m["final_fitness"],
+                    learning_delta=m["final_fitness"] - m["starting_fitness"],
+                    num_hinges=m["num_hinges"],
+                    **{k: m[k] for k in DESCRIPTOR_KEYS},
+                )
+            )
+    return rows
+
+
+def _csv(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
+    w.writeheader()
+    for row in rows:
+        w.writerow({k: (repr(float(v)) if isinstance(v, (float, np.floating)) else v) for k, v in row.items()})  # exact
+    return buf.getvalue()
+
+
+FITNESS_COLUMNS = (
+    "condition", "task", "profile", "brain_reproduction", "inheritance", "generation", "runs",
+    "mean_final_fitness", "mean_ci95", "best_final_fitness", "best_ci95", "best_of_runs", "nonfinite_runs",
+)  # fmt: skip
+POPULATION_COLUMNS = (
+    "condition", "seed", "generation", "rank", "individual_id", "generation_born", "starting_fitness",
+    "final_fitness", "learning_delta", "num_hinges", *DESCRIPTOR_KEYS,
+)  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------- figures
+
+
+def _save(fig, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    atomic_write(path, buf.getvalue())
+
+
+def _figure(*args, **kwargs):
+    # The object API with the Agg canvas: no pyplot state, no display needed.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(*args, **kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def plot_fitness(conds: Sequence[Condition], task: str, path: Path) -> None:
+    fig = _figure(figsize=(11, 4.2))
+    axes = fig.subplots(1, 2, sharex=True)
+    for cond in conds:
+        rows = fitness_by_generation(cond)
+        g = np.array([r["generation"] for r in rows]) + 1  # the paper counts generations from 1
+        for ax, key in zip(axes, ("mean", "best")):
+            y = np.array([r[f"{key}_final_fitness"] for r in rows])
+            ci = np.nan_to_num(np.array([r[f"{key}_ci95"] for r in rows]))
+            (line,) = ax.plot(g, y, label=f"{cond.name} ({len(cond.runs)} runs)")
+            ax.fill_between(g, y - ci, y + ci, color=line.get_color(), alpha=0.2, linewidth=0)
+    for ax, title in zip(axes, ("mean final fitness of the population", "best final fitness of the population")):
+        ax.set_title(f"{task}: {title}", fontsize=10)
+        ax.set_xlabel("generation")
+        ax.grid(alpha=0.3)
+    from matplotlib.ticker import MaxNLocator
+
+    axes[0].xaxis.set_major_locator(MaxNLocator(integer=True))
+    axes[0].set_ylabel("fitness (mean over runs, ±1.96 SE)")
+    axes[1].legend(fontsize=7, loc="best")
+    _save(fig, path)
+
+
+def plot_last_generation(conds: Sequence[Condition], task: str, path: Path) -> None:
+    fig = _figure(figsize=(max(4.0, 1.6 * len(conds) + 1.5), 4.5))
+    ax = fig.subplots()
+    data = []
+    for cond in conds:
+        v = last_population(cond)
+        data.append(v[np.isfinite(v)])
+    labels = [f"{c.name}\n(gen {c.last_generation + 1}, {len(c.runs)} runs)" for c in conds]
+    ax.boxplot([d if d.size else [math.nan] for d in data], tick_labels=labels)
+    ax.plot(range(1, len(data) + 1), [d.mean() if d.size else math.nan for d in data], "o", color="red", label="mean")
+    ax.set_ylabel("final fitness")
+    ax.set_title(f"{task}: the last generation's population, pooled over runs", fontsize=10)
+    ax.tick_params(axis="x", labelsize=7)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def plot_trajectories(cond: Condition, path: Path) -> None:
+    from matplotlib.patches import Circle
+
+    fig = _figure(figsize=(5, 5.5))
+    ax = fig.subplots()
+    g = cond.last_generation
+    end = "tab:blue" if cond.brain_reproduction == "asexual" else "tab:green"
+    for r in cond.runs:
+        samples = r.trajectories.get(g)
+        if samples is None:
+            continue
+        ax.plot(samples[:, 0], samples[:, 1], linewidth=0.8, alpha=0.8)
+        ax.plot(samples[0, 0], samples[0, 1], "s", color="purple", markersize=5)
+        ax.plot(samples[-1, 0], samples[-1, 1], "s", color=end, markersize=5)
+    for tx, ty in NAVIGATION_TARGETS:
+        ax.add_patch(Circle((tx, ty), TARGET_RANGE, color="gold", alpha=0.8))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{cond.name}: each run's best robot, generation {g + 1}", fontsize=9)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+# -------------------------------------------------------------------------------------------- report
+
+
+def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = True) -> dict[str, Any]:
+    """Read the results files, write the CSV tables (and the figures) to `out`, each file atomically.
+    Returns the per-condition summary of the last generation and the files written."""
+    conds = conditions(load_runs(paths))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    fitness_rows = [row for c in conds for row in fitness_by_generation(c)]
+    population = [row for c in conds for row in population_rows(c)]
+    for name, rows, cols in (
+        ("fitness_by_generation.csv", fitness_rows, FITNESS_COLUMNS),
+        ("population.csv", population, POPULATION_COLUMNS),
+    ):
+        atomic_write(out / name, _csv(rows, cols))
+        written.append(out / name)
+    if plots:
+        for task in dict.fromkeys(c.task for c in conds):
+            same = [c for c in conds if c.task == task]
+            for fn, name in ((plot_fitness, f"fitness_{task}.png"), (plot_last_generation, f"last_generation_{task}.png")):
+                fn(same, task, out / name)
+                written.append(out / name)
+        for c in conds:
+            if c.task == "navigation":
+                plot_trajectories(c, out / f"trajectories_{c.name}.png")
+                written.append(out / f"trajectories_{c.name}.png")
+    summary = []
+    for c in conds:
+        row = next(r for r in fitness_by_generation(c) if r["generation"] == c.last_generation)
+        pooled_bad = mean_ci95(last_population(c))[3]
+        summary.append(
+            dict(
+                condition=c.name,
+                runs=len(c.runs),
+                seeds=[r.seed for r in c.runs],
+                generation=c.last_generation,
+                mean_final_fitness=row["mean_final_fitness"],
+                mean_ci95=row["mean_ci95"],
+                best_final_fitness=row["best_final_fitness"],
+                best_ci95=row["best_ci95"],
+                population_nonfinite=pooled_bad,
+            )
+        )
+    return dict(conditions=summary, files=[str(p) for p in written])

@@ -1,0 +1,190 @@
+"""mjxevo report: the per-generation averages over runs and their bands against hand-computed values,
+the pooled last generation, the CSV tables, the figures, and errors on bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sqlite3
+
+import numpy as np
+import pytest
+
+from mjxevo import report
+from mjxevo.cli import main
+from mjxevo.store import DESCRIPTOR_KEYS, GenerationRecord, IndividualRecord, ResultsDB, ResultsDBError
+
+NAN, INF = math.nan, math.inf
+
+
+def _config(name, task, reproduction, inheritance, **extra):
+    # The shape ExperimentConfig.to_dict stores: the profile sits in the semantics.
+    return dict(name=name, task=task, brain_reproduction=reproduction, inheritance=inheritance,
+                semantics=dict(profile="reference"), engine="cpu", **extra)
+
+
+NAV = _config("nav-a", "navigation", "asexual", "darwinian")
+ROT = _config("rot-s", "rotation", "sexual", "lamarckian")
+
+
+def _ind(iid, gen, start, final, parents=()):
+    return IndividualRecord(
+        individual_id=iid, generation_born=gen, parents=parents, body_genome=f"g{iid}",
+        brain_genotype=np.zeros(4), starting_fitness=start, final_fitness=final, num_hinges=iid % 3,
+        descriptors=dict(absolute_size=iid + 1, proportion=0.5, num_bricks=iid, rel_num_limbs=0.25,
+                         symmetry=0.0, branching=1.0, coverage=0.75),
+        learning_curve=np.zeros(0),
+    )
+
+
+def _write(db, config, seed, means, bests, finals):
+    """A run of 3-robot populations: generation 0 holds ids 0-2, generation g adds ids 3g..3g+2 and keeps
+    [3g, 3g-3, 3g+1] (a child, a survivor, a child). finals[g] are the members' final fitness in rank order;
+    starting fitness is final - 1. means/bests are the generations rows (as the run computes them)."""
+    run = db.run_id(f"{config['name']}/seed{seed}", seed, config, {"mjxevo": "test"})
+    for g, (m, b, f) in enumerate(zip(means, bests, finals)):
+        if g == 0:
+            new, pop = [_ind(i, 0, f[i] - 1, f[i]) for i in range(3)], (0, 1, 2)
+        else:
+            pop = (3 * g, 3 * g - 3, 3 * g + 1)
+            new = [_ind(3 * g, g, f[0] - 1, f[0], (pop[1], pop[1] + 1)), _ind(3 * g + 1, g, f[2] - 1, f[2], (pop[1], pop[1] + 1)),
+                   _ind(3 * g + 2, g, 0.0, -5.0, (pop[1], pop[1] + 1))]
+            # the survivor's final fitness is whatever it was born with; the test's finals[g][1] repeats it
+        traj = np.column_stack([np.linspace(0, 0.5 * (seed + 1), 5), np.linspace(0, -0.5, 5), np.full((5, 5), 0.1)])
+        db.write_generation(run, GenerationRecord(g, tuple(new), pop, b, m, 1.0, 10, 0, (pop[0], traj)))
+    return run
+
+
+@pytest.fixture
+def files(tmp_path):
+    """Condition nav-a in one file (seeds 0-2, 2 generations); rot-s in another, seed 0 with 2
+    generations and seed 5 still at generation 0."""
+    a, b = tmp_path / "a" / "results.sqlite", tmp_path / "b.sqlite"
+    with ResultsDB(a) as db:
+        _write(db, NAV, 0, [1.0, 2.0], [2.0, 4.0], [[1.0, 2.0, 3.0], [4.0, 1.0, 0.5]])
+        _write(db, NAV, 1, [2.0, 3.0], [3.0, 5.0], [[1.5, 2.5, 3.5], [5.0, 1.5, NAN]])
+        _write(db, NAV, 2, [3.0, -INF], [4.0, 6.0], [[2.0, 3.0, 4.0], [6.0, 2.0, 1.0]])
+    with ResultsDB(b) as db:
+        _write(db, ROT, 0, [0.5, 0.25], [1.0, 2.0], [[0.0, 0.5, 1.0], [2.0, 0.0, 0.1]])
+        _write(db, ROT, 5, [1.5], [3.0], [[1.0, 1.5, 3.0]])
+    return a, b
+
+
+def test_mean_ci95_by_hand():
+    m, half, n, bad = report.mean_ci95([1.0, 2.0, 3.0, NAN, -INF])
+    assert (m, n, bad) == (2.0, 3, 2)
+    assert half == pytest.approx(1.96 * 1.0 / math.sqrt(3), rel=1e-12)  # sample std of 1, 2, 3 is 1
+    assert math.isnan(report.mean_ci95([4.0])[1]) and report.mean_ci95([4.0])[0] == 4.0
+    assert math.isnan(report.mean_ci95([NAN])[0]) and report.mean_ci95([])[2:] == (0, 0)
+
+
+def test_fitness_by_generation_averages_runs(files):
+    conds = report.conditions(report.load_runs([files[0].parent, files[1]]))  # a folder is read as its results.sqlite
+    assert [(c.name, c.task, c.brain_reproduction, c.inheritance, c.profile) for c in conds] == [
+        ("nav-a", "navigation", "asexual", "darwinian", "reference"),
+        ("rot-s", "rotation", "sexual", "lamarckian", "reference"),
+    ]
+    nav, rot = conds
+    g0, g1 = report.fitness_by_generation(nav)
+    assert (g0["runs"], g0["mean_final_fitness"], g0["best_final_fitness"], g0["best_of_runs"]) == (3, 2.0, 3.0, 4.0)
+    assert g0["mean_ci95"] == pytest.approx(1.96 / math.sqrt(3)) and g0["best_ci95"] == pytest.approx(1.96 / math.sqrt(3))
+    # generation 1: seed 2's -inf mean is left out and counted; the best column keeps all three
+    assert (g1["runs"], g1["mean_final_fitness"], g1["nonfinite_runs"]) == (3, 2.5, 1)
+    assert g1["mean_ci95"] == pytest.approx(1.96 * math.sqrt(0.5) / math.sqrt(2))
+    assert (g1["best_final_fitness"], g1["best_of_runs"]) == (5.0, 6.0)
+    # rot-s: seed 5 stopped at generation 0, so the last common generation is 0 and generation 1 has one run
+    assert rot.last_generation == 0 and nav.last_generation == 1
+    r0, r1 = report.fitness_by_generation(rot)
+    assert (r0["runs"], r0["mean_final_fitness"]) == (2, 1.0)
+    assert r0["mean_ci95"] == pytest.approx(1.96 * math.sqrt(0.5) / math.sqrt(2))
+    assert (r1["runs"], r1["mean_final_fitness"]) == (1, 0.25) and math.isnan(r1["mean_ci95"])
+
+
+def test_last_population_and_population_rows(files):
+    nav, rot = report.conditions(report.load_runs(files))
+    pooled = report.last_population(nav)  # generation 1 of seeds 0, 1, 2, in rank order
+    np.testing.assert_array_equal(pooled, [4.0, 1.0, 0.5, 5.0, 1.5, NAN, 6.0, 2.0, 1.0])
+    np.testing.assert_array_equal(report.last_population(rot), [0.0, 0.5, 1.0, 1.0, 1.5, 3.0])
+    rows = report.population_rows(nav)
+    assert len(rows) == 3 * 2 * 3
+    row = rows[3]  # seed 0, generation 1, rank 0: child 3
+    assert (row["seed"], row["generation"], row["rank"], row["individual_id"], row["generation_born"]) == (0, 1, 0, 3, 1)
+    assert (row["starting_fitness"], row["final_fitness"], row["learning_delta"]) == (3.0, 4.0, 1.0)
+    assert rows[4]["individual_id"] == 0 and rows[4]["generation_born"] == 0  # the survivor
+    assert (row["num_hinges"], row["absolute_size"], row["num_bricks"]) == (0, 4, 3)
+
+
+def test_members_follow_population_order(files):
+    with ResultsDB(files[0]) as db:
+        run = db.runs()[1]["run_id"]
+        members = db.members(run)
+        for g in (0, 1):
+            assert [m["individual_id"] for m in members if m["generation"] == g] == db.population(run, g)
+        m = members[5]
+        ind = db.individual(run, m["individual_id"])
+        assert math.isnan(m["final_fitness"]) and math.isnan(ind.final_fitness)
+        assert {k: m[k] for k in DESCRIPTOR_KEYS} == ind.descriptors
+        with pytest.raises(KeyError, match="no run with run_id 99"):
+            db.members(99)
+
+
+def test_cli_writes_tables_and_figures(files, tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["report", str(files[0]), str(files[1]), "--out", str(out)]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert [(x["condition"], x["runs"], x["seeds"], x["generation"]) for x in lines] == [
+        ("nav-a", 3, [0, 1, 2], 1), ("rot-s", 2, [0, 5], 0)]
+    assert lines[0]["mean_final_fitness"] == 2.5 and lines[0]["population_nonfinite"] == 1
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["fitness_by_generation.csv", "fitness_navigation.png", "fitness_rotation.png",
+                     "last_generation_navigation.png", "last_generation_rotation.png", "population.csv",
+                     "trajectories_nav-a.png"]
+    for p in out.glob("*.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+    with open(out / "fitness_by_generation.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [(r["condition"], r["generation"], r["runs"]) for r in table] == [
+        ("nav-a", "0", "3"), ("nav-a", "1", "3"), ("rot-s", "0", "2"), ("rot-s", "1", "1")]
+    assert float(table[1]["mean_final_fitness"]) == 2.5 and table[3]["mean_ci95"] == "nan"
+    with open(out / "population.csv") as f:
+        pop = list(csv.DictReader(f))
+    assert len(pop) == 18 + 6 + 3 and pop[11]["final_fitness"] == "nan" and pop[11]["learning_delta"] == "nan"
+
+    # CSV only, into report/ beside the first file by default
+    assert main(["report", str(files[0].parent), "--no-plots"]) == 0
+    assert sorted(p.name for p in (files[0].parent / "report").iterdir()) == ["fitness_by_generation.csv", "population.csv"]
+
+
+def test_bad_input_is_named(files, tmp_path, capsys):
+    empty = tmp_path / "empty.sqlite"
+    empty.touch()
+    foreign = tmp_path / "foreign.sqlite"
+    sqlite3.connect(foreign).execute("CREATE TABLE t (x)").connection.close()
+    no_runs = tmp_path / "none.sqlite"
+    ResultsDB(no_runs).close()
+    for args, message in [
+        ([tmp_path / "missing.sqlite"], "missing.sqlite: no such results file"),
+        ([tmp_path], "no such results file"),  # a folder without results.sqlite
+        ([empty], "empty.sqlite: empty file"),
+        ([foreign], "foreign.sqlite: an SQLite database but not an mjxevo results database"),
+        ([no_runs], "none.sqlite: holds no runs"),
+        ([files[0], files[0]], "'nav-a/seed0' .* is also in"),
+    ]:
+        with pytest.raises(ResultsDBError, match=message):
+            report.load_runs(args)
+    assert main(["report", str(tmp_path / "missing.sqlite")]) == 2
+    assert "no such results file" in capsys.readouterr().err
+    # one condition name over runs of two tasks would average unlike numbers
+    other = tmp_path / "other.sqlite"
+    with ResultsDB(other) as db:
+        _write(db, dict(NAV, task="rotation"), 7, [1.0], [1.0], [[1.0, 1.0, 1.0]])
+    with pytest.raises(ResultsDBError, match="seed 7 differs from seed 0 .* in task"):
+        report.conditions(report.load_runs([files[0], other]))
+    # other config differences (here the engine) are averaged, with a warning
+    with ResultsDB(other) as db:
+        _write(db, dict(NAV, name="nav-b"), 0, [1.0], [1.0], [[1.0, 1.0, 1.0]])
+        _write(db, dict(NAV, name="nav-b", engine="mjx"), 1, [3.0], [3.0], [[1.0, 1.0, 1.0]])
+    conds = report.conditions([r for r in report.load_runs([other]) if r.condition == "nav-b"])
+    assert report.fitness_by_generation(conds[0])[0]["mean_final_fitness"] == 2.0
+    assert "differs from seed 0 in engine; averaged together" in capsys.readouterr().err
