@@ -8,7 +8,8 @@ deviation / √n), as the paper's curves; it draws the last generation's final f
 population members pooled over runs as boxplots with the mean as a red dot, and, for navigation, each
 run's best robot's path in the last generation with the two targets. The last generation of a
 condition is the last that every one of its runs has reached, so that a sweep still running is
-compared at equal age.
+compared at equal age. Conditions of one task are compared pairwise on that pooled last generation
+with Welch's t-test and the Mann-Whitney U test, the authors' tests.
 
 Non-finite values (NaN, ±∞; SPEC §0 row 20) are left out of every mean and band and counted.
 """
@@ -239,6 +240,38 @@ def population_rows(cond: Condition) -> list[dict[str, Any]]:
     return rows
 
 
+def last_generation_tests(conds: Sequence[Condition]) -> list[dict[str, Any]]:
+    """Each pair of conditions of one task compared on their last generation's members pooled over
+    runs (finite values), as the boxplots: Welch's t-test and the two-sided Mann-Whitney U
+    (Wilcoxon rank-sum) test, the tests of the authors' analysis (§8.3). NaN where a side has fewer
+    than two values."""
+    from scipy import stats
+
+    rows = []
+    for i, a in enumerate(conds):
+        for b in conds[i + 1 :]:
+            if a.task != b.task:
+                continue
+            x, y = (v[np.isfinite(v)] for v in (last_population(a), last_population(b)))
+            enough = x.size > 1 and y.size > 1
+            rows.append(
+                dict(
+                    task=a.task,
+                    condition_a=a.name,
+                    condition_b=b.name,
+                    generation_a=a.last_generation,
+                    generation_b=b.last_generation,
+                    n_a=int(x.size),
+                    n_b=int(y.size),
+                    mean_a=float(x.mean()) if x.size else math.nan,
+                    mean_b=float(y.mean()) if y.size else math.nan,
+                    welch_p=float(stats.ttest_ind(x, y, equal_var=False).pvalue) if enough else math.nan,
+                    mann_whitney_p=float(stats.mannwhitneyu(x, y, alternative="two-sided").pvalue) if enough else math.nan,
+                )
+            )
+    return rows
+
+
 def _csv(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
@@ -251,6 +284,10 @@ def _csv(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
 FITNESS_COLUMNS = (
     "condition", "task", "profile", "brain_reproduction", "inheritance", "generation", "runs",
     "mean_final_fitness", "mean_ci95", "best_final_fitness", "best_ci95", "best_of_runs", "nonfinite_runs",
+)  # fmt: skip
+TEST_COLUMNS = (
+    "task", "condition_a", "condition_b", "generation_a", "generation_b", "n_a", "n_b", "mean_a", "mean_b",
+    "welch_p", "mann_whitney_p",
 )  # fmt: skip
 POPULATION_COLUMNS = (
     "condition", "seed", "generation", "rank", "individual_id", "generation_born", "starting_fitness",
@@ -357,6 +394,7 @@ def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = 
     for name, rows, cols in (
         ("fitness_by_generation.csv", fitness_rows, FITNESS_COLUMNS),
         ("population.csv", population, POPULATION_COLUMNS),
+        ("last_generation_tests.csv", last_generation_tests(conds), TEST_COLUMNS),
     ):
         atomic_write(out / name, _csv(rows, cols))
         written.append(out / name)

@@ -115,6 +115,24 @@ def test_last_population_and_population_rows(files):
     assert (row["num_hinges"], row["absolute_size"], row["num_bricks"]) == (0, 4, 3)
 
 
+def test_last_generation_tests_by_hand(tmp_path):
+    with ResultsDB(tmp_path / "r.sqlite") as db:
+        _write(db, dict(NAV, name="nav-x"), 0, [2.0], [3.0], [[1.0, 2.0, 3.0]])
+        _write(db, dict(NAV, name="nav-y"), 0, [5.0], [6.0], [[4.0, 5.0, 6.0]])
+        _write(db, dict(NAV, name="nav-y"), 1, [7.0], [7.0], [[7.0, NAN, NAN]])
+        _write(db, ROT, 0, [0.0], [0.0], [[0.0, 1.0, 2.0]])  # another task: never paired
+    (row,) = report.last_generation_tests(report.conditions(report.load_runs([tmp_path / "r.sqlite"])))
+    assert (row["condition_a"], row["condition_b"], row["n_a"], row["n_b"], row["mean_a"], row["mean_b"]) == (
+        "nav-x", "nav-y", 3, 4, 2.0, 5.5)
+    # Welch on [1, 2, 3] and [4, 5, 6, 7]: variances 1 and 5/3, so SE² = 1/3 + 5/12 = 3/4
+    from scipy.stats import t as student_t
+    se2a, se2b = 1 / 3, 5 / 12
+    df = (se2a + se2b) ** 2 / (se2a**2 / 2 + se2b**2 / 3)
+    assert row["welch_p"] == pytest.approx(2 * student_t.sf(3.5 / math.sqrt(0.75), df), rel=1e-10)
+    # Mann-Whitney, exact: the samples do not overlap, 2 of the C(7, 3) = 35 rank splits are as extreme
+    assert row["mann_whitney_p"] == pytest.approx(2 / 35, rel=1e-10)
+
+
 def test_members_follow_population_order(files):
     with ResultsDB(files[0]) as db:
         run = db.runs()[1]["run_id"]
@@ -138,8 +156,8 @@ def test_cli_writes_tables_and_figures(files, tmp_path, capsys):
     assert lines[0]["mean_final_fitness"] == 2.5 and lines[0]["population_nonfinite"] == 1
     names = sorted(p.name for p in out.iterdir())
     assert names == ["fitness_by_generation.csv", "fitness_navigation.png", "fitness_rotation.png",
-                     "last_generation_navigation.png", "last_generation_rotation.png", "population.csv",
-                     "trajectories_nav-a.png"]
+                     "last_generation_navigation.png", "last_generation_rotation.png", "last_generation_tests.csv",
+                     "population.csv", "trajectories_nav-a.png"]
     for p in out.glob("*.png"):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
     with open(out / "fitness_by_generation.csv") as f:
@@ -153,7 +171,10 @@ def test_cli_writes_tables_and_figures(files, tmp_path, capsys):
 
     # CSV only, into report/ beside the first file by default
     assert main(["report", str(files[0].parent), "--no-plots"]) == 0
-    assert sorted(p.name for p in (files[0].parent / "report").iterdir()) == ["fitness_by_generation.csv", "population.csv"]
+    assert sorted(p.name for p in (files[0].parent / "report").iterdir()) == [
+        "fitness_by_generation.csv", "last_generation_tests.csv", "population.csv"]
+    with open(files[0].parent / "report" / "last_generation_tests.csv") as f:
+        assert list(csv.DictReader(f)) == []  # one condition: no pair
 
 
 def test_bad_input_is_named(files, tmp_path, capsys):
