@@ -158,8 +158,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     out = args.out if args.out is not None else results_path(args.results[0]).parent / "report"
     report = write_report(args.results, out, plots=not args.no_plots)
-    for c in report["conditions"]:
-        print(json.dumps(c))
+    for c in report["conditions"]:  # strict JSON: NaN (no band from one run) as null
+        print(json.dumps({k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in c.items()}))
     print(f"report: {out} ({len(report['files'])} files)", file=sys.stderr)
     return 0
 
@@ -217,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(p)
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("report", help="the paper's figures and CSV tables from results files", description="Average each condition's runs (config name, all seeds) over generations with 95 % bands (±1.96 SE over runs), box the last generation's population, draw the navigation runs' best paths; write fitness_by_generation.csv, population.csv and PNG figures to OUT, and print the last generation per condition as JSON.")
+    p = sub.add_parser("report", help="the paper's figures and CSV tables from results files", description="Average each condition's runs (config name, all seeds) over generations with 95 % bands (±1.96 SE over runs), box the last generation's population, draw the navigation runs' best paths; test each pair of one task's conditions on it (Welch, Mann-Whitney); write fitness_by_generation.csv, population.csv, last_generation_tests.csv and PNG figures to OUT, and print the last generation per condition as JSON.")
     p.add_argument("results", type=Path, nargs="+", help="results.sqlite files, or the run/sweep folders holding them")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: report/ beside the first results file)")
     p.add_argument("--no-plots", action="store_true", help="CSV tables only")

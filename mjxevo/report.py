@@ -9,7 +9,8 @@ population members pooled over runs as boxplots with the mean as a red dot, and,
 run's best robot's path in the last generation with the two targets. The last generation of a
 condition is the last that every one of its runs has reached, so that a sweep still running is
 compared at equal age. Conditions of one task are compared pairwise on that pooled last generation
-with Welch's t-test and the Mann-Whitney U test, the authors' tests.
+with Welch's t-test and the Mann-Whitney U test, the authors' tests. Generations count from 0
+everywhere, as in the database: the paper's 30th generation is generation 29.
 
 Non-finite values (NaN, ±∞; SPEC §0 row 20) are left out of every mean and band and counted.
 """
@@ -20,7 +21,9 @@ import csv
 import dataclasses
 import io
 import math
+import re
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -79,15 +82,16 @@ def results_path(path: str | Path) -> Path:
 
 
 def load_runs(paths: Sequence[str | Path]) -> list[RunData]:
-    """Every run of every file, in file then run order. A run (name and seed) in two files is an error,
-    as is a file without runs or a run without generations."""
+    """Every run of every file, in file then run order, each file read read-only and as one snapshot
+    (a sweep may be writing it). A run (name and seed) in two files is an error, as is a file without
+    runs; a run without a generation yet (a sweep just started) is left out with a warning."""
     if not paths:
         raise ValueError("no results files given")
     runs: list[RunData] = []
     seen: dict[tuple[str, int], Path] = {}
     for given in paths:
         path = results_path(given)
-        with ResultsDB(path) as db:
+        with ResultsDB(path, readonly=True) as db, db.snapshot():
             stored = db.runs()
             if not stored:
                 raise ResultsDBError(f"{path}: holds no runs")
@@ -102,7 +106,8 @@ def load_runs(paths: Sequence[str | Path]) -> list[RunData]:
                 seen[key] = path
                 gens = db.generations(r["run_id"])
                 if not gens:
-                    raise ResultsDBError(f"{path}: run {r['name']!r} has no generations written yet")
+                    print(f"mjxevo report: warning: {path}: run {r['name']!r} has no generation yet; left out", file=sys.stderr)
+                    continue
                 trajectories = {}
                 for g in gens:
                     t = db.trajectory(r["run_id"], g["generation"])
@@ -122,6 +127,8 @@ def load_runs(paths: Sequence[str | Path]) -> list[RunData]:
                         trajectories=trajectories,
                     )
                 )
+    if not runs:
+        raise ResultsDBError(f"{', '.join(map(str, paths))}: no run has a generation written yet")
     return runs
 
 
@@ -184,8 +191,8 @@ def fitness_by_generation(cond: Condition) -> list[dict[str, Any]]:
     for g in range(last + 1):
         means = [r.mean_final[r.generations == g][0] for r in cond.runs if g in r.generations]
         bests = [r.best_final[r.generations == g][0] for r in cond.runs if g in r.generations]
-        m, m_ci, n, m_bad = mean_ci95(means)
-        b, b_ci, _, b_bad = mean_ci95(bests)
+        m, m_ci, _, _ = mean_ci95(means)
+        b, b_ci, _, _ = mean_ci95(bests)
         finite_bests = [x for x in bests if np.isfinite(x)]
         rows.append(
             dict(
@@ -201,7 +208,7 @@ def fitness_by_generation(cond: Condition) -> list[dict[str, Any]]:
                 best_final_fitness=b,
                 best_ci95=b_ci,
                 best_of_runs=float(max(finite_bests)) if finite_bests else math.nan,
-                nonfinite_runs=max(m_bad, b_bad),
+                nonfinite_runs=sum(not (np.isfinite(x) and np.isfinite(y)) for x, y in zip(means, bests)),
             )
         )
     return rows
@@ -244,9 +251,7 @@ def last_generation_tests(conds: Sequence[Condition]) -> list[dict[str, Any]]:
     """Each pair of conditions of one task compared on their last generation's members pooled over
     runs (finite values), as the boxplots: Welch's t-test and the two-sided Mann-Whitney U
     (Wilcoxon rank-sum) test, the tests of the authors' analysis (§8.3). NaN where a side has fewer
-    than two values."""
-    from scipy import stats
-
+    than two values; Welch's p is NaN for two equal constant samples (0 for two unequal ones)."""
     rows = []
     for i, a in enumerate(conds):
         for b in conds[i + 1 :]:
@@ -265,11 +270,21 @@ def last_generation_tests(conds: Sequence[Condition]) -> list[dict[str, Any]]:
                     n_b=int(y.size),
                     mean_a=float(x.mean()) if x.size else math.nan,
                     mean_b=float(y.mean()) if y.size else math.nan,
-                    welch_p=float(stats.ttest_ind(x, y, equal_var=False).pvalue) if enough else math.nan,
-                    mann_whitney_p=float(stats.mannwhitneyu(x, y, alternative="two-sided").pvalue) if enough else math.nan,
+                    **(_tests(x, y) if enough else dict(welch_p=math.nan, mann_whitney_p=math.nan)),
                 )
             )
     return rows
+
+
+def _tests(x: np.ndarray, y: np.ndarray) -> dict[str, float]:
+    from scipy import stats
+
+    with warnings.catch_warnings():  # constant samples: scipy warns and gives NaN, which is the answer
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return dict(
+            welch_p=float(stats.ttest_ind(x, y, equal_var=False).pvalue),
+            mann_whitney_p=float(stats.mannwhitneyu(x, y, alternative="two-sided").pvalue),
+        )
 
 
 def _csv(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
@@ -314,37 +329,40 @@ def _figure(*args, **kwargs):
     return fig
 
 
-def plot_fitness(conds: Sequence[Condition], task: str, path: Path) -> None:
+def plot_fitness(conds: Sequence[Condition], task: str, path: Path):
+    """Mean and best final fitness per generation, up to each condition's last common generation (the
+    CSV has the later ones, from fewer runs). Generations count from 0, as in the database."""
+    from matplotlib.ticker import MaxNLocator
+
     fig = _figure(figsize=(11, 4.2))
     axes = fig.subplots(1, 2, sharex=True)
     for cond in conds:
-        rows = fitness_by_generation(cond)
-        g = np.array([r["generation"] for r in rows]) + 1  # the paper counts generations from 1
+        rows = fitness_by_generation(cond)[: cond.last_generation + 1]
+        g = np.array([r["generation"] for r in rows])
         for ax, key in zip(axes, ("mean", "best")):
             y = np.array([r[f"{key}_final_fitness"] for r in rows])
-            ci = np.nan_to_num(np.array([r[f"{key}_ci95"] for r in rows]))
-            (line,) = ax.plot(g, y, label=f"{cond.name} ({len(cond.runs)} runs)")
+            ci = np.array([r[f"{key}_ci95"] for r in rows])  # NaN (no band) with one run
+            (line,) = ax.plot(g, y, marker="." if g.size == 1 else None, label=f"{cond.name} ({len(cond.runs)} runs)")
             ax.fill_between(g, y - ci, y + ci, color=line.get_color(), alpha=0.2, linewidth=0)
     for ax, title in zip(axes, ("mean final fitness of the population", "best final fitness of the population")):
         ax.set_title(f"{task}: {title}", fontsize=10)
-        ax.set_xlabel("generation")
+        ax.set_xlabel("generation (0: the initial population)")
         ax.grid(alpha=0.3)
-    from matplotlib.ticker import MaxNLocator
-
     axes[0].xaxis.set_major_locator(MaxNLocator(integer=True))
     axes[0].set_ylabel("fitness (mean over runs, ±1.96 SE)")
     axes[1].legend(fontsize=7, loc="best")
     _save(fig, path)
+    return fig
 
 
-def plot_last_generation(conds: Sequence[Condition], task: str, path: Path) -> None:
+def plot_last_generation(conds: Sequence[Condition], task: str, path: Path):
     fig = _figure(figsize=(max(4.0, 1.6 * len(conds) + 1.5), 4.5))
     ax = fig.subplots()
     data = []
     for cond in conds:
         v = last_population(cond)
         data.append(v[np.isfinite(v)])
-    labels = [f"{c.name}\n(gen {c.last_generation + 1}, {len(c.runs)} runs)" for c in conds]
+    labels = [f"{c.name}\n(generation {c.last_generation}, {len(c.runs)} runs)" for c in conds]
     ax.boxplot([d if d.size else [math.nan] for d in data], tick_labels=labels)
     ax.plot(range(1, len(data) + 1), [d.mean() if d.size else math.nan for d in data], "o", color="red", label="mean")
     ax.set_ylabel("final fitness")
@@ -353,30 +371,42 @@ def plot_last_generation(conds: Sequence[Condition], task: str, path: Path) -> N
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=7)
     _save(fig, path)
+    return fig
 
 
-def plot_trajectories(cond: Condition, path: Path) -> None:
+def plot_trajectories(cond: Condition, path: Path):
     from matplotlib.patches import Circle
 
     fig = _figure(figsize=(5, 5.5))
     ax = fig.subplots()
     g = cond.last_generation
     end = "tab:blue" if cond.brain_reproduction == "asexual" else "tab:green"
+    drawn = 0
     for r in cond.runs:
         samples = r.trajectories.get(g)
         if samples is None:
+            print(f"mjxevo report: warning: {r.path}: {cond.name!r} seed {r.seed} has no trajectory for generation {g}", file=sys.stderr)
             continue
+        drawn += 1
         ax.plot(samples[:, 0], samples[:, 1], linewidth=0.8, alpha=0.8)
         ax.plot(samples[0, 0], samples[0, 1], "s", color="purple", markersize=5)
         ax.plot(samples[-1, 0], samples[-1, 1], "s", color=end, markersize=5)
     for tx, ty in NAVIGATION_TARGETS:
         ax.add_patch(Circle((tx, ty), TARGET_RANGE, color="gold", alpha=0.8))
+    ax.plot(0.0, 0.0, alpha=0.0)  # the start, so the view holds it with the targets even with no path
+    ax.autoscale_view()  # patches alone do not rescale the axes
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{cond.name}: each run's best robot, generation {g + 1}", fontsize=9)
+    ax.set_title(f"{cond.name}: the best robot of {drawn} of {len(cond.runs)} runs, generation {g}", fontsize=9)
     ax.grid(alpha=0.3)
     _save(fig, path)
+    return fig
+
+
+def _file_name(name: str) -> str:
+    # Config names are file-safe (config.RUN_NAME); a hand-made database may hold others.
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
 
 
 # -------------------------------------------------------------------------------------------- report
@@ -406,8 +436,9 @@ def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = 
                 written.append(out / name)
         for c in conds:
             if c.task == "navigation":
-                plot_trajectories(c, out / f"trajectories_{c.name}.png")
-                written.append(out / f"trajectories_{c.name}.png")
+                name = out / f"trajectories_{_file_name(c.name)}.png"
+                plot_trajectories(c, name)
+                written.append(name)
     summary = []
     for c in conds:
         row = next(r for r in fitness_by_generation(c) if r["generation"] == c.last_generation)

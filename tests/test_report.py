@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import sqlite3
+import warnings
 
 import numpy as np
 import pytest
@@ -209,3 +210,51 @@ def test_bad_input_is_named(files, tmp_path, capsys):
     conds = report.conditions([r for r in report.load_runs([other]) if r.condition == "nav-b"])
     assert report.fitness_by_generation(conds[0])[0]["mean_final_fitness"] == 2.0
     assert "differs from seed 0 in engine; averaged together" in capsys.readouterr().err
+
+
+def test_inputs_are_left_as_they_were(files, tmp_path):
+    before = files[0].read_bytes()
+    report.write_report([files[0]], tmp_path / "r", plots=False)
+    assert files[0].read_bytes() == before
+    bare = tmp_path / "bare.sqlite"  # an SQLite file without tables is not given mjxevo's schema
+    sqlite3.connect(bare).execute("PRAGMA user_version = 7").connection.close()
+    before = bare.read_bytes()
+    with pytest.raises(ResultsDBError, match="bare.sqlite: holds no tables"):
+        report.load_runs([bare])
+    assert bare.read_bytes() == before
+
+
+def test_runs_without_generations_or_trajectories(tmp_path, capsys):
+    path = tmp_path / "r.sqlite"
+    with ResultsDB(path) as db:
+        db.run_id("nav-a/seed9", 9, NAV, {})  # created by a sweep that has not written generation 0 yet
+    with pytest.raises(ResultsDBError, match="no run has a generation written yet"):
+        report.load_runs([path])
+    with ResultsDB(path) as db:
+        run = db.run_id("nav-a/seed3", 3, NAV, {})
+        db.write_generation(run, GenerationRecord(0, tuple(_ind(i, 0, 0.0, 1.0) for i in range(3)), (0, 1, 2),
+                                                  1.0, 1.0, 1.0, 10, 0, None))
+    (cond,) = report.conditions(report.load_runs([path]))
+    assert [r.seed for r in cond.runs] == [3]
+    assert "'nav-a/seed9' has no generation yet; left out" in capsys.readouterr().err
+    fig = report.plot_trajectories(cond, tmp_path / "t.png")
+    assert "has no trajectory for generation 0" in capsys.readouterr().err
+    (ax,) = fig.axes
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert x0 <= -0.1 and x1 >= 1.1 and y0 <= -2.1 and y1 >= 0.0  # the start and both targets in view
+    assert "0 of 1 runs" in ax.get_title()
+    # one run: no band, printed as null in strict JSON
+    assert main(["report", str(path), "--out", str(tmp_path / "rep"), "--no-plots"]) == 0
+    (line,) = capsys.readouterr().out.splitlines()
+    assert json.loads(line)["mean_ci95"] is None and "NaN" not in line
+
+
+def test_constant_samples_give_nan_without_warnings(tmp_path):
+    with ResultsDB(tmp_path / "r.sqlite") as db:
+        _write(db, dict(NAV, name="nav-x"), 0, [1.0], [1.0], [[1.0, 1.0, 1.0]])
+        _write(db, dict(NAV, name="nav-y"), 0, [1.0], [1.0], [[1.0, 1.0, 1.0]])
+    conds = report.conditions(report.load_runs([tmp_path / "r.sqlite"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        (row,) = report.last_generation_tests(conds)
+    assert math.isnan(row["welch_p"]) and row["mann_whitney_p"] == 1.0

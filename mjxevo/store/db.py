@@ -271,13 +271,24 @@ _INDIVIDUAL_COLUMNS = (
 class ResultsDB:
     """An mjxevo results database (one SQLite file, any number of runs)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, readonly: bool = False) -> None:
+        """Open (or, unless `readonly`, create) a results file. A read-only one is never written to,
+        not even its journal mode, so readers such as `mjxevo report` leave files as they found them
+        and take no write lock from a running sweep."""
         self.path = Path(path)
+        self.readonly = readonly
         if self.path.exists() and not self.path.is_file():
             raise ResultsDBError(f"{self.path}: not a file, so not an mjxevo results database")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if readonly and not self.path.is_file():
+            raise ResultsDBError(f"{self.path}: no such results file")
+        if not readonly:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            self._conn = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            if readonly:
+                uri = f"{self.path.resolve().as_uri()}?mode=ro"
+                self._conn = sqlite3.connect(uri, uri=True, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            else:
+                self._conn = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
         except sqlite3.Error as e:
             raise ResultsDBError(f"{self.path}: cannot open as an SQLite database ({e})") from e
         try:
@@ -289,8 +300,10 @@ class ResultsDB:
     def _open(self) -> None:
         try:
             self._conn.execute("PRAGMA foreign_keys=ON")
-            with self._transaction():
+            with self.snapshot() if self.readonly else self._transaction():
                 tables = {r[0] for r in self._conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+                if not tables and self.readonly:
+                    raise ResultsDBError(f"{self.path}: holds no tables, so not an mjxevo results database")
                 if not tables:
                     for statement in _SCHEMA.split(";"):
                         if statement.strip():
@@ -321,7 +334,8 @@ class ResultsDB:
                 f"{self.path}: mjxevo results schema version {meta['schema_version']}, "
                 f"this mjxevo reads version {SCHEMA_VERSION}"
             )
-        self._set_journal()
+        if not self.readonly:
+            self._set_journal()
 
     def _set_journal(self) -> None:
         # Only once the file is known to be ours: WAL mode is persistent, a foreign file is left as it was.
@@ -343,6 +357,16 @@ class ResultsDB:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    @contextmanager
+    def snapshot(self) -> Iterator[ResultsDB]:
+        """A read transaction: the reads inside see one committed state of the file, whatever a
+        writer commits meanwhile (WAL readers never block the writer)."""
+        self._conn.execute("BEGIN DEFERRED")
+        try:
+            yield self
+        finally:
+            self._conn.execute("COMMIT")
 
     @contextmanager
     def _transaction(self) -> Iterator[sqlite3.Connection]:
