@@ -71,6 +71,12 @@ def _load_brain(args: argparse.Namespace, layout) -> np.ndarray:
     return g.astype(np.float64)
 
 
+def _write_trajectory(path: Path, episode) -> None:
+    buf = io.BytesIO()
+    np.savez(buf, times=episode.times, positions=episode.positions, quaternions=episode.quaternions, fitness=episode.fitness)
+    atomic_write(path, buf.getvalue())
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from mjxevo.brain import brain_layout, extract_params
     from mjxevo.model import mjcf
@@ -94,9 +100,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         atomic_write(args.mjcf, xml)
     episode = run_episode(body, params, args.task, sem, physics, duration=args.duration, model_xml=xml)
     if args.trajectory is not None:
-        buf = io.BytesIO()
-        np.savez(buf, times=episode.times, positions=episode.positions, quaternions=episode.quaternions, fitness=episode.fitness)
-        atomic_write(args.trajectory, buf.getvalue())
+        _write_trajectory(args.trajectory, episode)
     result = {
         "task": args.task,
         "profile": sem.profile,
@@ -164,6 +168,28 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_rerun(args: argparse.Namespace) -> int:
+    from mjxevo.body import genotype as body_genotype
+    from mjxevo.model import mjcf
+    from mjxevo.rerun import rerun
+
+    r = rerun(args.results, args.run, args.individual)
+    ep = r.episode
+    if args.trajectory is not None:
+        _write_trajectory(args.trajectory, ep)
+    if args.mjcf is not None:
+        atomic_write(args.mjcf, mjcf(r.body, r.semantics, r.physics))
+    if args.write_genome is not None:
+        body_genotype.write_genome(body_genotype.deserialize(r.individual.body_genome), args.write_genome)
+    if args.write_brain is not None:
+        buf = io.BytesIO()
+        np.save(buf, r.individual.brain_genotype)
+        atomic_write(args.write_brain, buf.getvalue())
+    summary = r.summary()
+    print(json.dumps({k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in summary.items()}))
+    return 0
+
+
 def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -222,6 +248,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output directory (default: report/ beside the first results file)")
     p.add_argument("--no-plots", action="store_true", help="CSV tables only")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("rerun", help="rerun a stored robot on CPU MuJoCo and compare with its stored fitness", description="Rerun one robot of a results file (default: the run's best by final fitness) with its learned brain for one episode on C MuJoCo, with the run's task, semantics, physics and episode length; print the stored and the rerun fitness (and, for a generation's best, the largest difference from its stored trajectory) as JSON.")
+    p.add_argument("results", type=Path, help="a results.sqlite file, or the run/sweep folder holding it")
+    p.add_argument("--run", default=None, help="the run's name, e.g. smoke/seed0 (needed when the file holds several)")
+    p.add_argument("--individual", type=int, default=None, help="individual_id (default: the run's best by final fitness)")
+    p.add_argument("--trajectory", type=Path, help="write the 5 Hz trajectory (.npz: times, positions, quaternions, fitness)")
+    p.add_argument("--mjcf", type=Path, help="write the robot's MJCF to this file")
+    p.add_argument("--write-genome", type=Path, help="write the body genome to this file (for mjxevo body/simulate --genome)")
+    p.add_argument("--write-brain", type=Path, help="write the learned brain genotype to this .npy file (for mjxevo simulate --brain)")
+    p.set_defaults(func=cmd_rerun)
     return parser
 
 
