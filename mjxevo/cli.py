@@ -169,24 +169,29 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_rerun(args: argparse.Namespace) -> int:
-    from mjxevo.body import genotype as body_genotype
+    import yaml
+
     from mjxevo.model import mjcf
     from mjxevo.rerun import rerun
 
     r = rerun(args.results, args.run, args.individual)
-    ep = r.episode
     if args.trajectory is not None:
-        _write_trajectory(args.trajectory, ep)
+        _write_trajectory(args.trajectory, r.episode)
     if args.mjcf is not None:
         atomic_write(args.mjcf, mjcf(r.body, r.semantics, r.physics))
     if args.write_genome is not None:
-        body_genotype.write_genome(body_genotype.deserialize(r.individual.body_genome), args.write_genome)
+        atomic_write(args.write_genome, r.individual.body_genome)  # the stored text, byte-exact
     if args.write_brain is not None:
         buf = io.BytesIO()
         np.save(buf, r.individual.brain_genotype)
         atomic_write(args.write_brain, buf.getvalue())
-    summary = r.summary()
-    print(json.dumps({k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in summary.items()}))
+    if args.write_config is not None:  # an episode config (configs/episode/) for `mjxevo simulate --config`
+        sem = dataclasses.asdict(r.semantics)
+        episode = dict(profile=sem.pop("profile"), task=r.task, duration=r.duration, semantics=sem,
+                       physics=dataclasses.asdict(r.physics))
+        atomic_write(args.write_config, f"# {r.run}, individual {r.individual.individual_id} (mjxevo rerun)\n" + yaml.safe_dump(episode, sort_keys=False))
+    # strict JSON: non-finite fitness as "nan", "inf" or "-inf", as ResultsDB.dump writes them
+    print(json.dumps({k: (repr(v) if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.summary().items()}))
     return 0
 
 
@@ -249,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="CSV tables only")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("rerun", help="rerun a stored robot on CPU MuJoCo and compare with its stored fitness", description="Rerun one robot of a results file (default: the run's best by final fitness) with its learned brain for one episode on C MuJoCo, with the run's task, semantics, physics and episode length; print the stored and the rerun fitness (and, for a generation's best, the largest difference from its stored trajectory) as JSON.")
+    p = sub.add_parser("rerun", help="rerun a stored robot on CPU MuJoCo and compare with its stored fitness", description="Rerun one robot of a results file (default: the run's best by final fitness) with its learned brain for one episode on C MuJoCo, with the run's task, semantics, physics and episode length; print the stored and the rerun fitness (and, for a generation's best, the largest difference from its stored trajectory) as JSON; can write the genome, brain and episode config for mjxevo simulate.")
     p.add_argument("results", type=Path, help="a results.sqlite file, or the run/sweep folder holding it")
     p.add_argument("--run", default=None, help="the run's name, e.g. smoke/seed0 (needed when the file holds several)")
     p.add_argument("--individual", type=int, default=None, help="individual_id (default: the run's best by final fitness)")
@@ -257,6 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mjcf", type=Path, help="write the robot's MJCF to this file")
     p.add_argument("--write-genome", type=Path, help="write the body genome to this file (for mjxevo body/simulate --genome)")
     p.add_argument("--write-brain", type=Path, help="write the learned brain genotype to this .npy file (for mjxevo simulate --brain)")
+    p.add_argument("--write-config", type=Path, help="write the run's episode settings as an episode config (for mjxevo simulate --config)")
     p.set_defaults(func=cmd_rerun)
     return parser
 

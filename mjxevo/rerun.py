@@ -4,10 +4,12 @@ length, and the stored figures beside the rerun's for comparison.
 
 The stored brain is the learned genotype (SPEC §6), so the brain's parameters are read back from it.
 On a run of the `cpu` engine the rerun repeats the learning's best episode and its fitness equals the
-stored final fitness exactly, unless two parameters of the body share a gene (SPEC §3.4; the
-write-back kept the last one). Runs on an MJX engine simulated with another engine, so their fitness
-differs by the engine's fidelity (README, Engines and physics). Robots without hinges were never
-simulated for fitness (0, SPEC §4.2); their rerun is an episode at rest.
+stored final fitness exactly, unless two parameters of the body share a gene (SPEC §3.4): the
+write-back kept the last one's value, so the rerun gives both that value and its fitness differs
+(`shared_genes` counts them; about one robot in ten of a small run). Robots an MJX engine learned on
+the GPU differ by that engine's fidelity (README, Engines and physics); those it sent to C MuJoCo
+workers are exact as on the `cpu` engine. Robots without hinges were never simulated for fitness
+(0, SPEC §4.2); their rerun is an episode at rest and `same_fitness` is None.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from mjxevo.body import develop
 from mjxevo.body import genotype as body_genotype
 from mjxevo.body.tree import Body
 from mjxevo.brain import brain_layout, extract_params
-from mjxevo.config import ConfigError, Physics, Semantics, from_mapping
+from mjxevo.config import ConfigError, Physics, Semantics, from_mapping, semantics
+from mjxevo.evolve.population import rank_fitness
 from mjxevo.report import results_path
 from mjxevo.sim.cpu import Episode, run_episode
 from mjxevo.store import IndividualRecord, ResultsDB, ResultsDBError
@@ -39,6 +42,7 @@ class Rerun:
     individual: IndividualRecord
     body: Body
     params: np.ndarray  # the brain's parameters, read from the learned genotype
+    shared_genes: int  # parameters whose gene another parameter of the body also has
     episode: Episode
     stored_trajectory: np.ndarray | None  # (S, 7), where the robot was a generation's best
 
@@ -58,7 +62,9 @@ class Rerun:
             stored_starting_fitness=ind.starting_fitness,
             stored_final_fitness=ind.final_fitness,
             rerun_fitness=float(ep.fitness),
-            same_fitness=bool(ep.fitness == ind.final_fitness),
+            # a non-finite episode is stored as -inf (it ranks last, SPEC row 20), the rerun gives NaN
+            same_fitness=bool(rank_fitness(ep.fitness) == rank_fitness(ind.final_fitness)) if self.body.num_hinges else None,
+            shared_genes=self.shared_genes,
         )
         if self.stored_trajectory is not None:
             rerun = np.concatenate([ep.positions, ep.quaternions], axis=1)
@@ -68,13 +74,18 @@ class Rerun:
 
 
 def stored_episode_settings(config: dict[str, Any], where: str) -> tuple[str, Semantics, Physics, float]:
-    """The task, semantics, physics and episode length of a run's stored config (ExperimentConfig.to_dict)."""
+    """The task, semantics, physics and episode length of a run's stored config (ExperimentConfig.to_dict);
+    semantics fields it lacks (added to mjxevo after the run) take its profile's values."""
     try:
         task = str(config["task"])
-        sem = from_mapping(Semantics, config["semantics"], f"{where}: semantics")
+        stored = dict(config["semantics"])
+        # fields added after a run was made take its profile's value, as the run had
+        sem = semantics(str(stored.pop("profile")), **stored)
         physics = from_mapping(Physics, config["physics"], f"{where}: physics")
     except KeyError as e:
         raise ConfigError(f"{where}: the stored config has no {e.args[0]!r}") from None
+    except ConfigError as e:
+        raise ConfigError(f"{where}: stored config: {e}") from None
     duration = config.get("duration")
     return task, sem, physics, float(duration) if duration is not None else sem.duration(task)
 
@@ -86,6 +97,8 @@ def rerun(results: str | Path, run: str | None = None, individual: int | None = 
     with ResultsDB(path, readonly=True) as db, db.snapshot():
         runs = db.runs()
         names = [r["name"] for r in runs]
+        if not runs:
+            raise ResultsDBError(f"{path}: holds no runs")
         if run is None:
             if len(runs) != 1:
                 raise ResultsDBError(f"{path}: holds {len(runs)} runs; pick one with --run: {', '.join(names)}")
@@ -100,7 +113,7 @@ def rerun(results: str | Path, run: str | None = None, individual: int | None = 
             inds = db.individuals(rid)
             if not inds:
                 raise ResultsDBError(f"{path}: run {stored['name']!r} has no individuals yet")
-            ind = max(inds, key=lambda i: i.final_fitness if not np.isnan(i.final_fitness) else -np.inf)
+            ind = max(inds, key=lambda i: rank_fitness(i.final_fitness))  # as the run ranks them
         else:
             try:
                 ind = db.individual(rid, individual)
@@ -115,7 +128,9 @@ def rerun(results: str | Path, run: str | None = None, individual: int | None = 
     where = f"{path}: run {stored['name']!r}"
     task, sem, physics, duration = stored_episode_settings(stored["config"], where)
     body = develop(body_genotype.deserialize(ind.body_genome, f"{where}, individual {ind.individual_id}"), sem.cppn_rule)
-    params = extract_params(brain_layout(body), ind.brain_genotype)
+    layout = brain_layout(body)
+    params = extract_params(layout, ind.brain_genotype)
+    _, counts = np.unique(layout.gene_indices, return_counts=True)
     episode = run_episode(body, params, task, sem, physics, duration)
     return Rerun(
         run=stored["name"],
@@ -127,6 +142,7 @@ def rerun(results: str | Path, run: str | None = None, individual: int | None = 
         individual=ind,
         body=body,
         params=params,
+        shared_genes=int(counts[counts > 1].sum()),
         episode=episode,
         stored_trajectory=trajectory,
     )
