@@ -9,11 +9,15 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mjxevo.config import ENGINES, MAX_SEED, PROFILES, TASKS, ConfigError, Physics, check_seed, load_episode_config, semantics
 from mjxevo.store.files import atomic_write
+
+if TYPE_CHECKING:
+    from mjxevo.sim.cpu import Episode
 
 
 def _add_genome_args(p: argparse.ArgumentParser) -> None:
@@ -71,7 +75,7 @@ def _load_brain(args: argparse.Namespace, layout) -> np.ndarray:
     return g.astype(np.float64)
 
 
-def _write_trajectory(path: Path, episode) -> None:
+def _write_trajectory(path: Path, episode: Episode) -> None:
     buf = io.BytesIO()
     np.savez(buf, times=episode.times, positions=episode.positions, quaternions=episode.quaternions, fitness=episode.fitness)
     atomic_write(path, buf.getvalue())
@@ -158,7 +162,8 @@ def _sweep(runs, out: Path, args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from mjxevo.report import results_path, write_report
+    from mjxevo.report import write_report
+    from mjxevo.store import results_path
 
     out = args.out if args.out is not None else results_path(args.results[0]).parent / "report"
     report = write_report(args.results, out, plots=not args.no_plots)

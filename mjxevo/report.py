@@ -26,16 +26,18 @@ import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mjxevo.store import DESCRIPTOR_KEYS, ResultsDB, ResultsDBError
+from mjxevo.store import DESCRIPTOR_KEYS, ResultsDB, ResultsDBError, results_path
 from mjxevo.store.files import atomic_write
 from mjxevo.tasks import NAVIGATION_TARGETS, TARGET_RANGE
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 Z95 = 1.96  # the paper's band: mean ± 1.96·SE
-RESULTS_FILE = "results.sqlite"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +58,8 @@ class RunData:
 
 @dataclasses.dataclass(frozen=True)
 class Condition:
+    """One config name's runs (its seeds), from any number of files."""
+
     name: str
     task: str
     brain_reproduction: str
@@ -67,18 +71,6 @@ class Condition:
     def last_generation(self) -> int:
         """The last generation every run of the condition has written."""
         return min(int(r.generations[-1]) for r in self.runs)
-
-
-def results_path(path: str | Path) -> Path:
-    """A results file, or the `results.sqlite` of a run's or sweep's output folder."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / RESULTS_FILE
-    if not p.is_file():
-        raise ResultsDBError(f"{path}: no such results file (expected {RESULTS_FILE} or a folder holding it)")
-    if p.stat().st_size == 0:
-        raise ResultsDBError(f"{p}: empty file, not an mjxevo results database")
-    return p
 
 
 def load_runs(paths: Sequence[str | Path]) -> list[RunData]:
@@ -313,13 +305,13 @@ POPULATION_COLUMNS = (
 # ------------------------------------------------------------------------------------------- figures
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig: Figure, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
     atomic_write(path, buf.getvalue())
 
 
-def _figure(*args, **kwargs):
+def _figure(*args: Any, **kwargs: Any) -> Figure:
     # The object API with the Agg canvas: no pyplot state, no display needed.
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -329,7 +321,7 @@ def _figure(*args, **kwargs):
     return fig
 
 
-def plot_fitness(conds: Sequence[Condition], task: str, path: Path):
+def plot_fitness(conds: Sequence[Condition], task: str, path: Path) -> Figure:
     """Mean and best final fitness per generation, up to each condition's last common generation (the
     CSV has the later ones, from fewer runs). Generations count from 0, as in the database."""
     from matplotlib.ticker import MaxNLocator
@@ -355,7 +347,7 @@ def plot_fitness(conds: Sequence[Condition], task: str, path: Path):
     return fig
 
 
-def plot_last_generation(conds: Sequence[Condition], task: str, path: Path):
+def plot_last_generation(conds: Sequence[Condition], task: str, path: Path) -> Figure:
     fig = _figure(figsize=(max(4.0, 1.6 * len(conds) + 1.5), 4.5))
     ax = fig.subplots()
     data = []
@@ -374,7 +366,7 @@ def plot_last_generation(conds: Sequence[Condition], task: str, path: Path):
     return fig
 
 
-def plot_trajectories(cond: Condition, path: Path):
+def plot_trajectories(cond: Condition, path: Path) -> Figure:
     from matplotlib.patches import Circle
 
     fig = _figure(figsize=(5, 5.5))

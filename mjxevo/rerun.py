@@ -26,9 +26,8 @@ from mjxevo.body.tree import Body
 from mjxevo.brain import brain_layout, extract_params
 from mjxevo.config import ConfigError, Physics, Semantics, from_mapping, semantics
 from mjxevo.evolve.population import rank_fitness
-from mjxevo.report import results_path
 from mjxevo.sim.cpu import Episode, run_episode
-from mjxevo.store import IndividualRecord, ResultsDB, ResultsDBError
+from mjxevo.store import IndividualRecord, ResultsDB, ResultsDBError, results_path
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +106,8 @@ def rerun(results: str | Path, run: str | None = None, individual: int | None = 
             matches = [r for r in runs if r["name"] == run]
             if not matches:
                 raise ResultsDBError(f"{path}: no run {run!r}; runs: {', '.join(names)}")
+            if len(matches) > 1:  # a name holds its seed (name/seedN); only a hand-made file repeats one
+                raise ResultsDBError(f"{path}: {len(matches)} runs are named {run!r} (seeds {[r['seed'] for r in matches]})")
             (stored,) = matches
         rid = stored["run_id"]
         if individual is None:

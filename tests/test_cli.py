@@ -83,7 +83,7 @@ def test_argparse_rejects_unknown_task_and_profile(capsys):
 
 
 def test_help_on_every_command(capsys):
-    for argv in (["--help"], ["body", "--help"], ["simulate", "--help"], ["run", "--help"], ["sweep", "--help"], ["report", "--help"]):
+    for argv in (["--help"], ["body", "--help"], ["simulate", "--help"], ["run", "--help"], ["sweep", "--help"], ["report", "--help"], ["rerun", "--help"]):
         with pytest.raises(SystemExit) as info:
             main(argv)
         assert info.value.code == 0

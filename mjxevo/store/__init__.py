@@ -13,6 +13,7 @@ from mjxevo.store.db import (
     canonical_json,
     decode_array,
     encode_array,
+    results_path,
 )
 
 __all__ = [
@@ -26,4 +27,5 @@ __all__ = [
     "canonical_json",
     "decode_array",
     "encode_array",
+    "results_path",
 ]

@@ -48,6 +48,7 @@ DESCRIPTOR_KEYS = (
 )
 _INTEGER_DESCRIPTORS = frozenset({"absolute_size", "num_bricks"})
 BUSY_TIMEOUT_S = 120.0
+RESULTS_FILE = "results.sqlite"  # its name in a run's or sweep's output folder
 
 
 class ResultsDBError(ValueError):
@@ -272,9 +273,9 @@ class ResultsDB:
     """An mjxevo results database (one SQLite file, any number of runs)."""
 
     def __init__(self, path: str | Path, *, readonly: bool = False) -> None:
-        """Open (or, unless `readonly`, create) a results file. A read-only one is never written to,
-        not even its journal mode, so readers such as `mjxevo report` leave files as they found them
-        and take no write lock from a running sweep."""
+        """Open (or, unless `readonly`, create) a results file. A read-only connection never writes the
+        database (no schema, no journal mode change, no write lock on a running sweep); SQLite may still
+        create the `-wal`/`-shm` companions a reader of a WAL file needs, so its folder must be writable."""
         self.path = Path(path)
         self.readonly = readonly
         if self.path.exists() and not self.path.is_file():
@@ -716,6 +717,19 @@ class ResultsDB:
             population=population,
             trajectories=trajectories,
         )
+
+
+def results_path(path: str | Path) -> Path:
+    """A results file, or the `results.sqlite` of a run's or sweep's output folder; an error naming
+    the path if there is none or it is empty."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / RESULTS_FILE
+    if not p.is_file():
+        raise ResultsDBError(f"{path}: no such results file (expected {RESULTS_FILE} or a folder holding it)")
+    if p.stat().st_size == 0:
+        raise ResultsDBError(f"{p}: empty file, not an mjxevo results database")
+    return p
 
 
 def _now() -> str:
