@@ -1,17 +1,19 @@
 """The evolution loop's host work at paper scale, without physics: `Sweep` over the given configs and
 seeds with an instant engine in place of the real one, timing each phase of a generation
-(reproduction on MultiNEAT, RevDE and the learning bookkeeping, the resting episode of a best robot
-without hinges on C MuJoCo, the database write, the orbax checkpoint). On a GPU run this work sits
-between engine calls, so the GPU idles through it; the study's GPU-hour estimates count only steps.
+(reproduction on MultiNEAT, RevDE and the learning bookkeeping, survivor selection, the database
+write with the descriptors and genome texts it computes, the orbax checkpoint). On a GPU run this
+work sits between engine calls, so the GPU idles through it; the study's GPU-hour estimates count
+only steps. `host_s` is a generation's wall less the instant engine's own time (building its zero
+trajectories).
 
-The instant engine scores a candidate by 1 / (1 + mean((p - 1)^2)) (so RevDE selects and the
-populations change as in a run; positive, so a robot without hinges, at 0, is never a generation's
-best and its resting episode, `resting_samples`, runs only where a real run's would) and returns zero
-trajectories of the episode's sample count. Bodies, brains and
-the operators are the real ones.
+The instant engine scores a candidate by 1 / (1 + mean((p - 1)^2)), so RevDE selects and the
+populations change as in a run, and returns zero trajectories of the episode's sample count. Its
+fitness is positive, so a robot without hinges (0) is never a generation's best here, and the
+resting episode a run simulates on C MuJoCo for such a best robot (`resting_samples`, inside the
+database write) is not part of these timings. Bodies, brains and the operators are the real ones.
 
     python benchmarks/loop_overhead.py configs/paper/reference/navigation-asexual-darwinian.yaml \\
-        --seeds 0-7 --generations 3 --out benchmarks/results/loop_overhead_navigation_8_cpu.json
+        --seeds 0 --generations 4 --out benchmarks/results/loop_overhead_navigation_1_cpu.json
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import functools
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +47,7 @@ class InstantEngine:
         self.calls = 0
         self.episodes = 0
 
-    def evaluate(self, bodies, params, task, duration=None):
+    def evaluate(self, bodies, params, task, duration=None) -> EngineResult:
         t0 = time.perf_counter()
         self.calls += 1
         samples = episode_schedule(duration, self.timestep).sample_steps.size
@@ -55,7 +58,7 @@ class InstantEngine:
         return out
 
 
-def _timed(name: str, fn):
+def _timed(name: str, fn: Callable) -> Callable:
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         t0 = time.perf_counter()
@@ -76,9 +79,9 @@ def main() -> None:
     args = ap.parse_args()
     configs = [load_experiment(c) for c in args.configs]
     runs = [(c, s) for c in configs for s in parse_seeds(args.seeds)]
-    for name in ("initial_population", "select_parents", "reproduce", "learn", "resting_samples"):
+    for name in ("initial_population", "select_parents", "reproduce", "select_survivors", "learn"):
         setattr(run_module, name, _timed(name, getattr(run_module, name)))
-    Sweep._write = _timed("database write", Sweep._write)
+    Sweep._write = _timed("database write (descriptors, genome texts)", Sweep._write)
     Sweep._checkpoint = _timed("checkpoint", Sweep._checkpoint)
     engines = {engine_key(c): InstantEngine(c.physics.timestep) for c in configs}
     rows = []
@@ -92,9 +95,10 @@ def main() -> None:
                 wall = time.perf_counter() - t0
                 phases = dict(TIMES)
                 phases["learn less engine"] = phases.get("learn", 0.0) - phases.get("engine (instant)", 0.0)
-                rows.append({"generation": g, "wall_s": wall, "per_run_s": wall / len(runs),
+                host = wall - phases.get("engine (instant)", 0.0)
+                rows.append({"generation": g, "wall_s": wall, "host_s": host, "host_per_run_s": host / len(runs),
                              "phases_s": {k: round(v, 4) for k, v in sorted(phases.items())}})
-                print(f"generation {g}: {wall:.2f} s for {len(runs)} runs ({wall / len(runs):.3f} s a run); "
+                print(f"generation {g}: host {host:.2f} s for {len(runs)} runs ({host / len(runs):.3f} s a run; wall {wall:.2f}); "
                       + ", ".join(f"{k} {v:.2f}" for k, v in sorted(phases.items())), flush=True)
         finally:
             sweep.close()
