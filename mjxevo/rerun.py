@@ -6,10 +6,10 @@ The stored brain is the learned genotype (SPEC §6), so the brain's parameters a
 On a run of the `cpu` engine the rerun repeats the learning's best episode and its fitness equals the
 stored final fitness exactly, unless two parameters of the body share a gene (SPEC §3.4): the
 write-back kept the last one's value, so the rerun gives both that value and its fitness differs
-(`shared_genes` counts them; a few percent of random bodies with hinges have one: 9 of 400 drifted ones in one sample). Robots an MJX engine learned on
-the GPU differ by that engine's fidelity (README, Engines and physics); those it sent to C MuJoCo
-workers are exact as on the `cpu` engine. Robots without hinges were never simulated for fitness
-(0, SPEC §4.2); their rerun is an episode at rest and `same_fitness` is None.
+(`shared_genes` counts them; a few percent of random bodies with hinges have one). Robots an MJX
+engine learned on the GPU differ by that engine's fidelity (README, Engines and physics); those it
+sent to C MuJoCo workers are exact as on the `cpu` engine. Robots without hinges were never
+simulated for fitness (0, SPEC §4.2); their rerun is an episode at rest and `same_fitness` is None.
 """
 
 from __future__ import annotations
