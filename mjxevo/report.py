@@ -396,6 +396,61 @@ def plot_trajectories(cond: Condition, path: Path) -> Figure:
     return fig
 
 
+BEST_BODIES = 5  # the paper's images of the 5 best robots
+_MODULE_COLOURS = {"CORE": "gold", "BRICK": "tab:blue", "HINGE": "tab:red"}
+
+
+def best_members(cond: Condition, count: int = BEST_BODIES) -> list[tuple[RunData, dict[str, Any]]]:
+    """The condition's `count` best population members of its last generation, pooled over runs, by
+    final fitness (non-finite last; runs in seed order, then rank, break ties)."""
+    g = cond.last_generation
+    pool = [(r, m) for r in cond.runs for m in r.members if m["generation"] == g]
+    key = [-(m["final_fitness"] if np.isfinite(m["final_fitness"]) else -np.inf) for _, m in pool]
+    return [pool[i] for i in np.argsort(key, kind="stable")[:count]]
+
+
+def plot_best_bodies(cond: Condition, path: Path) -> Figure:
+    """The best robots of the last generation seen from above in the grid frame (front +x, left +y,
+    SPEC §2.6), the original's 2-D body drawings: core, bricks and hinges as unit cells joined to their
+    parents, a hinge turned by π/2 relative to its parent hatched, modules above or below the core's
+    plane outlined dashed with their height."""
+    from matplotlib.patches import Rectangle
+
+    from mjxevo.body import develop
+    from mjxevo.body import genotype as body_genotype
+
+    best = best_members(cond)
+    fig = _figure(figsize=(2.6 * max(len(best), 1), 3.0))
+    axes = fig.subplots(1, max(len(best), 1), squeeze=False)[0]
+    rule = str(cond.runs[0].config.get("semantics", {}).get("cppn_rule", "argmin"))
+    for ax, (run, m) in zip(axes, best):
+        with ResultsDB(run.path, readonly=True) as db:
+            genome = db.individual(run.run_id, m["individual_id"]).body_genome
+        body = develop(body_genotype.deserialize(genome, f"{run.path}: individual {m['individual_id']}"), rule)
+        cells = body.grid_positions()
+        for mod, (x, y, z) in zip(body.modules, cells):
+            if mod.parent >= 0:
+                px, py, _ = cells[mod.parent]
+                ax.plot([px, x], [py, y], color="0.3", linewidth=1, zorder=1)
+            ax.add_patch(Rectangle((x - 0.42, y - 0.42), 0.84, 0.84, facecolor=_MODULE_COLOURS[mod.type.name],
+                                   edgecolor="black", linestyle="--" if z else "-", hatch="//" if mod.type.name == "HINGE" and mod.rotation else None,
+                                   alpha=0.55 if z else 0.9, zorder=2))
+            if z:
+                ax.text(x, y, f"{z:+d}", ha="center", va="center", fontsize=7, zorder=3)
+        xs, ys = [c[0] for c in cells], [c[1] for c in cells]
+        ax.set_xlim(min(xs) - 0.7, max(xs) + 0.7)
+        ax.set_ylim(min(ys) - 0.7, max(ys) + 0.7)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"seed {run.seed}, #{m['individual_id']}\nfitness {m['final_fitness']:.3g}", fontsize=8)
+    for ax in axes[len(best):]:
+        ax.set_axis_off()
+    fig.suptitle(f"{cond.name}: the {len(best)} best of generation {cond.last_generation} (core gold, brick blue, hinge red)", fontsize=9)
+    _save(fig, path)
+    return fig
+
+
 def _file_name(name: str) -> str:
     # Config names are file-safe (config.RUN_NAME); a hand-made database may hold others.
     return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
@@ -427,6 +482,9 @@ def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = 
                 fn(same, task, out / name)
                 written.append(out / name)
         for c in conds:
+            name = out / f"best_bodies_{_file_name(c.name)}.png"
+            plot_best_bodies(c, name)
+            written.append(name)
             if c.task == "navigation":
                 name = out / f"trajectories_{_file_name(c.name)}.png"
                 plot_trajectories(c, name)

@@ -4,6 +4,7 @@ the pooled last generation, the CSV tables, the figures, and errors on bad input
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import sqlite3
@@ -13,6 +14,8 @@ import numpy as np
 import pytest
 
 from mjxevo import report
+from mjxevo.body import develop
+from mjxevo.body import genotype as body_genotype
 from mjxevo.cli import main
 from mjxevo.store import DESCRIPTOR_KEYS, GenerationRecord, IndividualRecord, ResultsDB, ResultsDBError
 
@@ -29,9 +32,14 @@ NAV = _config("nav-a", "navigation", "asexual", "darwinian")
 ROT = _config("rot-s", "rotation", "sexual", "lamarckian")
 
 
+@functools.cache
+def _genome(iid):
+    return body_genotype.serialize(body_genotype.random_initial_genome(np.random.default_rng(iid)))
+
+
 def _ind(iid, gen, start, final, parents=()):
     return IndividualRecord(
-        individual_id=iid, generation_born=gen, parents=parents, body_genome=f"g{iid}",
+        individual_id=iid, generation_born=gen, parents=parents, body_genome=_genome(iid),
         brain_genotype=np.zeros(4), starting_fitness=start, final_fitness=final, num_hinges=iid % 3,
         descriptors=dict(absolute_size=iid + 1, proportion=0.5, num_bricks=iid, rel_num_limbs=0.25,
                          symmetry=0.0, branching=1.0, coverage=0.75),
@@ -134,6 +142,18 @@ def test_last_generation_tests_by_hand(tmp_path):
     assert row["mann_whitney_p"] == pytest.approx(2 / 35, rel=1e-10)
 
 
+def test_best_bodies_of_the_last_generation(files, tmp_path):
+    nav, rot = report.conditions(report.load_runs(files))
+    best = report.best_members(nav)  # generation 1 pooled: 4, 1, 0.5 | 5, 1.5, nan | 6, 2, 1
+    assert [(r.seed, m["final_fitness"]) for r, m in best] == [(2, 6.0), (1, 5.0), (0, 4.0), (2, 2.0), (1, 1.5)]
+    fig = report.plot_best_bodies(nav, tmp_path / "b.png")
+    for ax, (r, m) in zip(fig.axes, best):
+        body = develop(body_genotype.deserialize(_genome(m["individual_id"])), "argmin")
+        assert len(ax.patches) == body.num_modules  # one cell per module
+        assert f"#{m['individual_id']}" in ax.get_title()
+    assert len(report.best_members(rot)) == 5 and len(report.best_members(rot, 2)) == 2
+
+
 def test_members_follow_population_order(files):
     with ResultsDB(files[0]) as db:
         run = db.runs()[1]["run_id"]
@@ -156,7 +176,7 @@ def test_cli_writes_tables_and_figures(files, tmp_path, capsys):
         ("nav-a", 3, [0, 1, 2], 1), ("rot-s", 2, [0, 5], 0)]
     assert lines[0]["mean_final_fitness"] == 2.5 and lines[0]["population_nonfinite"] == 1
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fitness_by_generation.csv", "fitness_navigation.png", "fitness_rotation.png",
+    assert names == ["best_bodies_nav-a.png", "best_bodies_rot-s.png", "fitness_by_generation.csv", "fitness_navigation.png", "fitness_rotation.png",
                      "last_generation_navigation.png", "last_generation_rotation.png", "last_generation_tests.csv",
                      "population.csv", "trajectories_nav-a.png"]
     for p in out.glob("*.png"):
