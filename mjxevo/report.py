@@ -432,11 +432,13 @@ def plot_best_bodies(cond: Condition, path: Path) -> Figure:
             if mod.parent >= 0:
                 px, py, _ = cells[mod.parent]
                 ax.plot([px, x], [py, y], color="0.3", linewidth=1, zorder=1)
-            ax.add_patch(Rectangle((x - 0.42, y - 0.42), 0.84, 0.84, facecolor=_MODULE_COLOURS[mod.type.name],
+            # a cell off the core's plane is drawn smaller and shifted by its height, over any cell below it
+            half, cx, cy = (0.42, x, y) if not z else (0.26, x + 0.16 * np.sign(z), y + 0.16 * np.sign(z))
+            ax.add_patch(Rectangle((cx - half, cy - half), 2 * half, 2 * half, facecolor=_MODULE_COLOURS[mod.type.name],
                                    edgecolor="black", linestyle="--" if z else "-", hatch="//" if mod.type.name == "HINGE" and mod.rotation else None,
-                                   alpha=0.55 if z else 0.9, zorder=2))
+                                   alpha=0.9, zorder=3 if z else 2))
             if z:
-                ax.text(x, y, f"{z:+d}", ha="center", va="center", fontsize=7, zorder=3)
+                ax.text(cx, cy, f"{z:+d}", ha="center", va="center", fontsize=6, zorder=4)
         xs, ys = [c[0] for c in cells], [c[1] for c in cells]
         ax.set_xlim(min(xs) - 0.7, max(xs) + 0.7)
         ax.set_ylim(min(ys) - 0.7, max(ys) + 0.7)
