@@ -177,7 +177,8 @@ def mean_ci95(values: Sequence[float] | np.ndarray) -> tuple[float, float, int, 
 
 def fitness_by_generation(cond: Condition) -> list[dict[str, Any]]:
     """One row per generation that at least one run has: the run means of the population mean and best
-    final fitness, their bands, and how many runs gave finite values."""
+    final fitness, their bands, how many runs have the generation and how many of those gave a
+    non-finite mean or best (left out of that column's mean and band)."""
     last = max(int(r.generations[-1]) for r in cond.runs)
     rows = []
     for g in range(last + 1):
