@@ -416,6 +416,67 @@ def test_resume_refuses_checkpoints_of_another_run_and_runs_out_of_step(tmp_path
         assert [db.last_generation(r["run_id"]) for r in db.runs()] == [2, 0]
 
 
+def _damage(step_dir: Path, part: str) -> None:
+    """Empty the files of a checkpoint that a power loss may leave without their data."""
+    files = [f for f in step_dir.rglob("*") if f.is_file() and (part == "all" or str(f.relative_to(step_dir)).startswith(part))]
+    assert files
+    for f in files:
+        f.write_bytes(b"")
+
+
+@pytest.mark.parametrize("part", ["meta", "arrays/ocdbt.process_0/d", "all"])
+def test_damaged_newest_checkpoint_resumes_from_the_one_before(tmp_path, capsys, part):
+    # the database holds generation 1 and its checkpoint is damaged: checkpoint 0 is restored, generation 1
+    # is rolled back and learned again, to the same results as an uninterrupted run
+    cfg = _config()
+    ref = _sweep(tmp_path, [(cfg, 0)], name="ref")
+    ref.run()
+    s = _sweep(tmp_path, [(cfg, 0)], stop_after=2)
+    s.run()
+    s.close()
+    ck = tmp_path / "out" / "checkpoints" / "t_seed0"
+    _damage(ck / "1", part)
+    capsys.readouterr()
+    resumed = _sweep(tmp_path, [(cfg, 0)], resume=True)
+    err = capsys.readouterr().err
+    assert "checkpoint 1 of run t/seed0 cannot be read" in err and "resuming from checkpoint 0" in err
+    assert resumed.runs[0].generation == 0 and sorted(p.name for p in ck.iterdir() if p.name.isdigit()) == ["0"]
+    resumed.run()
+    assert resumed.db.dump(resumed.runs[0].run_id) == ref.db.dump(ref.runs[0].run_id)
+    resumed.close()
+    ref.close()
+
+
+def test_resume_refuses_when_no_checkpoint_can_be_read(tmp_path):
+    from mjxevo.store.db import ResultsDB
+
+    cfg = _config()
+    s = _sweep(tmp_path, [(cfg, 0)], stop_after=2)
+    s.run()
+    s.close()
+    ck = tmp_path / "out" / "checkpoints" / "t_seed0"
+    for step in ("0", "1"):
+        _damage(ck / step, "meta")
+    with pytest.raises(RuntimeError, match="checkpoint 0 of run t/seed0 cannot be read .*no older checkpoint.*nothing was resumed"):
+        _sweep(tmp_path, [(cfg, 0)], resume=True)
+    with ResultsDB(tmp_path / "out" / "results.sqlite") as db:
+        assert db.last_generation(db.runs()[0]["run_id"]) == 1  # nothing deleted
+    assert sorted(p.name for p in ck.iterdir() if p.name.isdigit()) == ["0", "1"]
+
+
+def test_each_checkpoint_is_flushed_to_disk_before_the_next_generation(tmp_path, monkeypatch):
+    from mjxevo.evolve import run as R
+
+    events = []
+    monkeypatch.setattr(R, "fsync_tree", lambda p: events.append(("fsync", Path(p).name, (Path(p) / "commit_success.txt").exists())))
+    s = _sweep(tmp_path, [(_config(), 0)])
+    write = s.db.write_generation
+    monkeypatch.setattr(s.db, "write_generation", lambda *a: (events.append(("db", a[1].generation)), write(*a)))
+    s.run()
+    s.close()
+    assert events == [("db", 0), ("fsync", "0", True), ("db", 1), ("fsync", "1", True), ("db", 2), ("fsync", "2", True)]
+
+
 def _mjxevo(*args):
     return [sys.executable, "-m", "mjxevo", *args]
 

@@ -481,3 +481,24 @@ def test_atomic_write_replaces_whole_or_not_at_all(tmp_path, monkeypatch):
         atomic_write(path, "half")
     assert path.read_text() == "newer"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["genome.txt"]  # no temp file left
+
+
+def test_fsync_tree_flushes_every_file_and_folder(tmp_path, monkeypatch):
+    import os
+
+    from mjxevo.store.files import fsync_tree
+
+    tree = tmp_path / "ck" / "3"
+    (tree / "arrays" / "d").mkdir(parents=True)
+    for p in ("commit_success.txt", "arrays/manifest", "arrays/d/0f6f"):
+        (tree / p).write_text(p)
+    flushed, fsync = set(), os.fsync
+
+    def recording(fd):
+        flushed.add(os.fstat(fd).st_ino)
+        fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", recording)
+    fsync_tree(tree)
+    expected = {p.stat().st_ino for p in [tree, tree.parent, *tree.rglob("*")]}
+    assert flushed == expected  # the folder holding the tree too: the rename that put it there

@@ -38,6 +38,7 @@ from mjxevo.config import MAX_SEED, ConfigError, ExperimentConfig, check_seed
 from mjxevo.evolve.learning import LearnJob, learn, resting_samples
 from mjxevo.evolve.population import Individual, initial_population, rank_fitness, reproduce, select_parents, select_survivors
 from mjxevo.store.db import GenerationRecord, IndividualRecord, ResultsDB, canonical_json
+from mjxevo.store.files import fsync_tree
 
 
 class RunExistsError(RuntimeError):
@@ -211,10 +212,10 @@ class Sweep:
         a sweep killed mid-step may have some runs one generation ahead of the others. Those are
         rolled back to their previous checkpoint (two are kept), so that every generation is learned
         in the same batches as in an uninterrupted sweep."""
-        last = {}
+        last, read = {}, {}
         for run in self.runs:
-            step = self._managers[run.name].latest_step()
-            last[run.name] = -1 if step is None else int(step)
+            step, read[run.name] = self._newest_readable(run)
+            last[run.name] = -1 if step is None else step
             stored = self.db.last_generation(run.run_id)
             stored = -1 if stored is None else stored
             if not last[run.name] <= stored <= last[run.name] + 1:
@@ -239,11 +240,11 @@ class Sweep:
                 if target not in mgr.all_steps():
                     raise RunExistsError(f"{mgr.directory}: --resume: the sweep's other runs need generation {target} of "
                                          f"{run.name}, whose checkpoint is gone (steps {sorted(mgr.all_steps())})")
-                self._restore(run, target)
+                self._apply(run, *(read[run.name] if target == last[run.name] else self._read(run, target)))
         for run in self.runs:
             mgr, target = self._managers[run.name], targets[run.name]
             for step in mgr.all_steps():  # checkpoints first: a kill in between leaves a valid state
-                if step > target:
+                if step > target:  # (a damaged one included)
                     mgr.delete(step)
             self.db.delete_generations_after(run.run_id, target)
         starts = sorted({r.generation + 1 for r in self.runs if not r.done})
@@ -394,21 +395,45 @@ class Sweep:
         mgr = self._managers[run.name]
         mgr.save(run.generation, args=ocp.args.Composite(arrays=ocp.args.StandardSave(arrays), meta=ocp.args.JsonSave(meta)))
         mgr.wait_until_finished()
+        fsync_tree(Path(mgr.directory) / str(run.generation))  # before the next generation's database write
 
-    def _restore(self, run: Run, step: int) -> None:
+    def _newest_readable(self, run: Run) -> tuple[int | None, tuple | None]:
+        """The run's newest checkpoint that can be read, and what it holds. A power loss can leave the
+        newest one damaged (orbax renames it into place before its files reach the disk; `_checkpoint`
+        flushes them right after): the one before it is then used, with a warning, and the database's
+        generation after it is rolled back as after a kill."""
+        mgr = self._managers[run.name]
+        steps = sorted(mgr.all_steps(), reverse=True)
+        for k, step in enumerate(steps):
+            try:
+                return int(step), self._read(run, int(step))
+            except RunExistsError:
+                raise
+            except Exception as e:  # what orbax, tensorstore or json raise on a damaged file
+                where = f"{mgr.directory}: --resume: checkpoint {step} of run {run.name} cannot be read ({type(e).__name__}: {str(e)[:300]})"
+                if k + 1 == len(steps):
+                    raise RunExistsError(f"{where}, and there is no older checkpoint to resume from: nothing was resumed or deleted") from e
+                print(f"{where}; resuming from checkpoint {steps[k + 1]}", file=sys.stderr)
+        return None, None
+
+    def _read(self, run: Run, step: int) -> tuple[dict, dict, list]:
         r = self._managers[run.name].restore(step, args=ocp.args.Composite(arrays=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()))
         a, m = r["arrays"], r["meta"]
         for field, mine in (("run", run.name), ("config_sha256", config_digest(run.config))):
             if m.get(field, mine) != mine:  # absent in checkpoints of older versions
                 raise RunExistsError(f"{self._managers[run.name].directory}: checkpoint {step} belongs to another "
                                      f"{'run' if field == 'run' else 'config'} ({field} {m[field]!r}, expected {mine!r})")
+        genomes = [body_genotype.deserialize(g, f"checkpoint {step} of {run.name}") for g in m["genomes"]]
+        return a, m, genomes
+
+    def _apply(self, run: Run, a: dict, m: dict, genomes: list) -> None:
         run.generation, run.next_id = int(m["generation"]), int(m["next_id"])
         run.rng.bit_generator.state = m["rng"]
         run.innov_db = multineat.InnovationDatabase()
         run.innov_db.Deserialize(m["innovation_db"])
         pop = []
         for k, ident in enumerate(m["ids"]):
-            genome = body_genotype.deserialize(m["genomes"][k], f"checkpoint of {run.name}")
+            genome = genomes[k]
             curve = np.asarray(a["curves"][k]) if m["learned_curve"][k] else np.zeros(0)
             pop.append(
                 Individual(

@@ -29,8 +29,28 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
-    with contextlib.suppress(OSError):  # the rename itself on disk (POSIX; not possible everywhere)
-        dir_fd = os.open(path.parent, os.O_RDONLY)
+    _fsync_dir(path.parent)  # the rename itself
+
+
+def fsync_tree(path: str | Path) -> None:
+    """Flush every file and folder under `path`, and the folder holding it, to disk: for trees that
+    another library wrote and renamed into place without doing so (orbax's checkpoints), so that they
+    survive a power loss as well as a killed process."""
+    path = Path(path)
+    for folder, _, files in os.walk(path):
+        for name in files:
+            fd = os.open(os.path.join(folder, name), os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        _fsync_dir(folder)
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(path: str | Path) -> None:
+    with contextlib.suppress(OSError):  # POSIX; folders cannot be opened everywhere (Windows)
+        dir_fd = os.open(path, os.O_RDONLY)
         try:
             os.fsync(dir_fd)
         finally:
