@@ -166,7 +166,11 @@ def cmd_report(args: argparse.Namespace) -> int:
     from mjxevo.store import results_path
 
     out = args.out if args.out is not None else results_path(args.results[0]).parent / "report"
-    report = write_report(args.results, out, plots=not args.no_plots)
+    if args.workers is None:
+        from mjxevo.sim.cpu_pool import default_workers
+
+        args.workers = default_workers()
+    report = write_report(args.results, out, plots=not args.no_plots, rerun_best=args.rerun_best, workers=args.workers)
     for c in report["conditions"]:  # strict JSON: NaN (no band from one run) as null
         print(json.dumps({k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in c.items()}))
     print(f"report: {out} ({len(report['files'])} files)", file=sys.stderr)
@@ -215,6 +219,19 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer in 0..{MAX_SEED}, got {text!r}") from None
 
 
+def _count(minimum: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="mjxevo", description="Evolution + learning of modular robots on MuJoCo / MJX.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -253,10 +270,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(p)
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("report", help="the paper's figures and CSV tables from results files", description="Average each condition's runs (config name, all seeds) over generations with 95 % bands (±1.96 SE over runs), box the last generation's population, draw the navigation runs' best paths; test each pair of one task's conditions on it (Welch, Mann-Whitney); write fitness_by_generation.csv, population.csv, last_generation_tests.csv and PNG figures to OUT, and print the last generation per condition as JSON.")
+    p = sub.add_parser("report", help="the paper's figures and CSV tables from results files", description="Average each condition's runs (config name, all seeds) over generations with 95 % bands (±1.96 SE over runs), box the last generation's population, draw the navigation runs' best paths (or rerun a condition's best robots for them, --rerun-best); test each pair of one task's conditions on it (Welch, Mann-Whitney); write fitness_by_generation.csv, population.csv, last_generation_tests.csv and PNG figures to OUT, and print the last generation per condition as JSON.")
     p.add_argument("results", type=Path, nargs="+", help="results.sqlite files, or the run/sweep folders holding them")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: report/ beside the first results file)")
     p.add_argument("--no-plots", action="store_true", help="CSV tables only")
+    p.add_argument("--rerun-best", type=_count(0), default=0, metavar="K",
+                   help="rerun each navigation condition's K best robots of its last generation on C MuJoCo (the paper: 10) and "
+                        "draw and save (trajectories_<condition>.npy: K x 2 x samples) their paths, instead of drawing each "
+                        "run's stored best path (default 0)")
+    p.add_argument("--workers", type=_count(1), default=None, help="processes for --rerun-best (default: the cores this process may use)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("rerun", help="rerun a stored robot on CPU MuJoCo and compare with its stored fitness", description="Rerun one robot of a results file (default: the run's best by final fitness) with its learned brain for one episode on C MuJoCo, with the run's task, semantics, physics and episode length; print the stored and the rerun fitness (and, for a generation's best, the largest difference from its stored trajectory) as JSON; can write the genome, brain and episode config for mjxevo simulate.")

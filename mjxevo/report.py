@@ -6,7 +6,8 @@ generation the report averages, over runs, each run's population mean and best f
 (the `generations` table) with 95 % bands of ±1.96 standard errors over runs (SE = sample standard
 deviation / √n), as the paper's curves; it draws the last generation's final fitness of all
 population members pooled over runs as boxplots with the mean as a red dot, and, for navigation, each
-run's best robot's path in the last generation with the two targets. The last generation of a
+run's best robot's path in the last generation with the two targets (or, `rerun_best`, the paper's
+figure: the condition's 10 best robots of that generation rerun on C MuJoCo). The last generation of a
 condition is the last that every one of its runs has reached, so that a sweep still running is
 compared at equal age. Conditions of one task are compared pairwise on that pooled last generation
 with Welch's t-test and the Mann-Whitney U test, the authors' tests. Generations count from 0
@@ -46,6 +47,7 @@ class RunData:
 
     path: Path
     run_id: int
+    name: str  # the run's name in its file, e.g. navigation-asexual-darwinian/seed3
     condition: str  # the config's name
     seed: int
     config: dict[str, Any]
@@ -109,6 +111,7 @@ def load_runs(paths: Sequence[str | Path]) -> list[RunData]:
                     RunData(
                         path=path,
                         run_id=int(r["run_id"]),
+                        name=str(r["name"]),
                         condition=condition,
                         seed=int(r["seed"]),
                         config=r["config"],
@@ -367,20 +370,52 @@ def plot_last_generation(conds: Sequence[Condition], task: str, path: Path) -> F
     return fig
 
 
-def plot_trajectories(cond: Condition, path: Path) -> Figure:
+RERUN_BEST = 10  # the paper's trajectory figure: the 10 best robots of the last generation, rerun
+
+
+def rerun_best_paths(cond: Condition, count: int = RERUN_BEST, workers: int = 1) -> tuple[np.ndarray, list[tuple[RunData, dict[str, Any]]]]:
+    """The (x, y) paths of the condition's `count` best robots of its last generation (`best_members`),
+    each rerun on C MuJoCo for one episode of its run's own task, semantics, physics and length
+    (`mjxevo.rerun`), as the original's `acquire_trajectories.py`: an array (robots, 2, samples) in
+    best-first order (runs of other lengths padded with NaN), and the robots."""
+    best = best_members(cond, count)
+    jobs = [(str(run.path), run.name, int(m["individual_id"])) for run, m in best]
+    from mjxevo.rerun import rerun_path
+
+    if workers > 1 and len(jobs) > 1:
+        from mjxevo.sim.cpu_pool import process_pool
+
+        with process_pool(min(workers, len(jobs))) as pool:
+            paths = list(pool.map(rerun_path, *zip(*jobs)))
+    else:
+        paths = [rerun_path(*job) for job in jobs]
+    samples = max((len(p) for p in paths), default=0)
+    out = np.full((len(paths), 2, samples), np.nan)
+    for k, p in enumerate(paths):
+        out[k, :, : len(p)] = p.T
+    return out, best
+
+
+def plot_trajectories(cond: Condition, path: Path, rerun: np.ndarray | None = None) -> Figure:
+    """Navigation paths with the two targets (radius 0.1): each run's best robot of the last generation
+    from its stored samples, or `rerun` (robots, 2, samples) from `rerun_best_paths`."""
     from matplotlib.patches import Circle
 
     fig = _figure(figsize=(5, 5.5))
     ax = fig.subplots()
     g = cond.last_generation
     end = "tab:blue" if cond.brain_reproduction == "asexual" else "tab:green"
-    drawn = 0
-    for r in cond.runs:
-        samples = r.trajectories.get(g)
-        if samples is None:
-            print(f"mjxevo report: warning: {r.path}: {cond.name!r} seed {r.seed} has no trajectory for generation {g}", file=sys.stderr)
-            continue
-        drawn += 1
+    paths = []
+    if rerun is not None:
+        paths = [xy.T[np.isfinite(xy.T).all(axis=1)] for xy in rerun]
+    else:
+        for r in cond.runs:
+            samples = r.trajectories.get(g)
+            if samples is None:
+                print(f"mjxevo report: warning: {r.path}: {cond.name!r} seed {r.seed} has no trajectory for generation {g}", file=sys.stderr)
+                continue
+            paths.append(samples[:, :2])
+    for samples in paths:
         ax.plot(samples[:, 0], samples[:, 1], linewidth=0.8, alpha=0.8)
         ax.plot(samples[0, 0], samples[0, 1], "s", color="purple", markersize=5)
         ax.plot(samples[-1, 0], samples[-1, 1], "s", color=end, markersize=5)
@@ -391,7 +426,9 @@ def plot_trajectories(cond: Condition, path: Path) -> Figure:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{cond.name}: the best robot of {drawn} of {len(cond.runs)} runs, generation {g}", fontsize=9)
+    what = (f"the {len(paths)} best robots of generation {g}, rerun" if rerun is not None
+            else f"the best robot of {len(paths)} of {len(cond.runs)} runs, generation {g}")
+    ax.set_title(f"{cond.name}: {what}", fontsize=9)
     ax.grid(alpha=0.3)
     _save(fig, path)
     return fig
@@ -462,9 +499,15 @@ def _file_name(name: str) -> str:
 # -------------------------------------------------------------------------------------------- report
 
 
-def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = True) -> dict[str, Any]:
+def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = True, rerun_best: int = 0,
+                 workers: int = 1) -> dict[str, Any]:
     """Read the results files, write the CSV tables (and the figures) to `out`, each file atomically.
-    Returns the per-condition summary of the last generation and the files written."""
+    With `rerun_best` > 0, each navigation condition's that many best robots of its last generation are
+    rerun on C MuJoCo (`rerun_best_paths`, on `workers` processes): their paths go to
+    `trajectories_<condition>.npy` and its figure. Returns the per-condition summary of the last
+    generation and the files written."""
+    if rerun_best < 0:
+        raise ValueError(f"rerun_best must be >= 0, got {rerun_best}")
     conds = conditions(load_runs(paths))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -478,6 +521,18 @@ def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = 
     ):
         atomic_write(out / name, _csv(rows, cols))
         written.append(out / name)
+    reran: dict[str, np.ndarray] = {}
+    for c in conds:
+        if rerun_best and c.task == "navigation":
+            n = len(best_members(c, rerun_best))  # fewer where the generation has fewer members
+            print(f"mjxevo report: {c.name}: rerunning its {n} best robots of generation {c.last_generation} on C MuJoCo",
+                  file=sys.stderr, flush=True)
+            reran[c.name], _ = rerun_best_paths(c, rerun_best, workers)
+            buf = io.BytesIO()
+            np.save(buf, reran[c.name])
+            name = out / f"trajectories_{_file_name(c.name)}.npy"
+            atomic_write(name, buf.getvalue())
+            written.append(name)
     if plots:
         for task in dict.fromkeys(c.task for c in conds):
             same = [c for c in conds if c.task == task]
@@ -490,7 +545,7 @@ def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = 
             written.append(name)
             if c.task == "navigation":
                 name = out / f"trajectories_{_file_name(c.name)}.png"
-                plot_trajectories(c, name)
+                plot_trajectories(c, name, reran.get(c.name))
                 written.append(name)
     summary = []
     for c in conds:

@@ -147,3 +147,8 @@ def rerun(results: str | Path, run: str | None = None, individual: int | None = 
         episode=episode,
         stored_trajectory=trajectory,
     )
+
+
+def rerun_path(results: str | Path, run: str, individual: int) -> np.ndarray:
+    """The (x, y) path, (S, 2), of `rerun(results, run, individual)`: a process pool's job."""
+    return rerun(results, run, individual).episode.positions[:, :2]

@@ -143,3 +143,30 @@ def test_report_tables_agree_with_the_stored_individuals(tiny_run, tmp_path, cap
         assert float(row["mean_final_fitness"]) == pytest.approx(sum(finite) / len(finite), rel=1e-12)
         assert float(row["best_final_fitness"]) == max(finals) and row["runs"] == "1" and row["mean_ci95"] == "nan"
     assert [json.loads(x)["generation"] for x in lines] == [1, 1]
+
+
+def test_report_reruns_the_best_robots_paths(tiny_run, tmp_path, capsys):
+    # the paper's trajectory figure (acquire_trajectories.py): the K best of the last generation rerun on
+    # C MuJoCo, saved as (K, 2, samples); on worker processes, each path is the in-process rerun's
+    from mjxevo import report
+    from mjxevo.rerun import rerun_path
+
+    assert main(["report", str(tiny_run), "--out", str(tmp_path), "--rerun-best", "3", "--workers", "2"]) == 0
+    assert "rerunning its 3 best robots of generation 1" in capsys.readouterr().err
+    assert not list(tmp_path.glob("trajectories_tiny-clean*"))  # rotation: no paths
+    paths = np.load(tmp_path / "trajectories_tiny-nav.npy")
+    assert paths.shape == (3, 2, 11) and (tmp_path / "trajectories_tiny-nav.png").stat().st_size > 0
+    (nav,) = [c for c in report.conditions(report.load_runs([tiny_run])) if c.name == "tiny-nav"]
+    best = report.best_members(nav, 3)
+    finals = [m["final_fitness"] for _, m in best]
+    assert all(m["generation"] == 1 for _, m in best) and finals == sorted(finals, reverse=True)
+    for k, (run, m) in enumerate(best):
+        np.testing.assert_array_equal(paths[k], rerun_path(tiny_run, run.name, m["individual_id"]).T)
+    with ResultsDB(tiny_run / "results.sqlite", readonly=True) as db:  # the generation's stored best path
+        rid = next(r["run_id"] for r in db.runs() if r["name"] == RUNS[0])
+        top, stored = db.trajectory(rid, 1)
+    k = [m["individual_id"] for _, m in best].index(top)
+    if rerun(tiny_run, RUNS[0], top).shared_genes == 0:
+        np.testing.assert_array_equal(paths[k], stored[:, :2].T)
+    fig = report.plot_trajectories(nav, tmp_path / "t.png", paths)
+    assert len(fig.axes[0].lines) == 1 + 3 * 3  # the start's placeholder, then a path and its two ends per robot
