@@ -64,6 +64,7 @@ class Rerun:
             # a non-finite episode is stored as -inf (it ranks last, SPEC row 20), the rerun gives NaN
             same_fitness=bool(rank_fitness(ep.fitness) == rank_fitness(ind.final_fitness)) if self.body.num_hinges else None,
             shared_genes=self.shared_genes,
+            descriptors=dict(ind.descriptors),  # as stored (SPEC §8.2), as the original's rerun_best.py prints them
         )
         if self.stored_trajectory is not None:
             rerun = np.concatenate([ep.positions, ep.quaternions], axis=1)

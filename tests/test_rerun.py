@@ -5,6 +5,7 @@ individuals."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import sqlite3
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mjxevo.body import descriptors
 from mjxevo.cli import main
 from mjxevo.rerun import rerun
 from mjxevo.store import ResultsDB
@@ -53,10 +55,13 @@ def test_rerun_repeats_the_learned_robots_exactly(tiny_run):
     exact = 0
     for name, (inds, bests) in _stored(tiny_run).items():
         for ind in inds:
-            s = rerun(tiny_run, name, ind.individual_id).summary()
+            r = rerun(tiny_run, name, ind.individual_id)
+            s = r.summary()
             assert (s["run"], s["individual"], s["engine"], s["hinges"]) == (name, ind.individual_id, "cpu", ind.num_hinges)
             assert (s["task"], s["profile"]) == (("navigation", "reference") if "nav" in name else ("rotation", "clean"))
             assert s["samples"] == 11  # 2 s at 5 Hz: t = 0, 0.2, ..., 1.8 and the final sample (SPEC §1.7)
+            d = dataclasses.asdict(descriptors(r.body, r.semantics.descriptor_grid))  # recomputed from the genome
+            assert s["descriptors"] == {k: d[k] for k in s["descriptors"]} and len(s["descriptors"]) == 7
             if ind.num_hinges == 0:  # never simulated for fitness (SPEC §4.2)
                 assert ind.final_fitness == 0.0 and s["same_fitness"] is None
             elif s["shared_genes"] == 0:  # else the stored genotype holds one value for two parameters
