@@ -144,6 +144,8 @@ def test_experiment_configs_ship_for_all_conditions():
         ("offload: {cpu_episodes: 3}\n", "unknown field.*cpu_episodes"),
         ("offload: {cpu_group_share: 1.5}\n", "offload.cpu_group_share must be between 0 and 1"),
         ("offload: {cpu_group_share: half}\n", "offload.cpu_group_share: expected a number"),
+        ("name: f\n", "field 'name' is given twice \\(line 1, column 1 and line 7, column 1\\)"),  # PyYAML would keep f
+        ("evolution: {generations: 2, generations: 3}\n", "field 'generations' is given twice \\(line 7, column 13 and line 7, column 29\\)"),
     ],
 )
 def test_bad_experiment_configs_name_the_field(tmp_path, extra, message):
@@ -177,6 +179,17 @@ def test_offload_reaches_the_engine_and_only_a_set_one_is_stored(tmp_path):
     assert share.to_dict()["offload"] == {"cpu_below": None, "cpu_group_episodes": 0, "cpu_group_share": 0.25}
     assert make_engine(share, cache_dir=False).cpu_group_share == 0.25
     assert make_engine(set_, cache_dir=False, cpu_below=5).cpu_below == 5  # a benchmark's option wins
+
+
+def test_config_files_read_as_yaml_with_merge_keys_and_errors_naming_the_file(tmp_path):
+    from mjxevo.config import load_experiment, load_yaml
+
+    path = tmp_path / "exp.yaml"
+    path.write_text("base: &b {a: 1, c: 3}\nx:\n  <<: *b\n  a: 2\n")  # a key beside a merge overrides it: not twice
+    assert load_yaml(path) == {"base": {"a": 1, "c": 3}, "x": {"a": 2, "c": 3}}
+    path.write_bytes(EXPERIMENT.encode() + b"# caf\xe9\n")  # Latin-1, not UTF-8
+    with pytest.raises(ConfigError, match=f"{path}: not UTF-8 text \\(byte {len(EXPERIMENT) + 5}: invalid"):
+        load_experiment(path)
 
 
 @pytest.mark.parametrize("drop", ["name", "task", "inheritance", "physics"])
