@@ -148,6 +148,10 @@ def test_malformed_genome_text_is_rejected(tmp_path, text, message):
 def test_missing_genome_file(tmp_path):
     with pytest.raises(G.GenomeFormatError, match="cannot read"):
         G.read_genome(tmp_path / "nope.json")
+    binary = tmp_path / "genome.bin"
+    binary.write_bytes(b"\x89PNG\r\n")
+    with pytest.raises(G.GenomeFormatError, match=f"{binary}: not a serialized MultiNEAT genome \\(not UTF-8 text: byte 0"):
+        G.read_genome(binary)
 
 
 def test_mutation_is_one_step_and_leaves_parent_alone():

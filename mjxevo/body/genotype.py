@@ -167,9 +167,11 @@ def deserialize(text: str, source: str = "<genome text>") -> multineat.Genome:
 def read_genome(path: str | Path) -> multineat.Genome:
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise GenomeFormatError(f"{path}: cannot read genome file: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise GenomeFormatError(f"{path}: not a serialized MultiNEAT genome (not UTF-8 text: byte {e.start}, {e.reason})") from None
     return deserialize(text, str(path))
 
 
