@@ -278,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rerun each navigation condition's K best robots of its last generation on C MuJoCo (the paper: 10) and "
                         "draw and save (trajectories_<condition>.npy: K x 2 x samples) their paths, instead of drawing each "
                         "run's stored best path (default 0)")
-    p.add_argument("--workers", type=_count(1), default=None, help="processes for --rerun-best (default: the cores this process may use)")
+    p.add_argument("--workers", type=_count(1), default=None, help="processes for --rerun-best (default: the cores this process may use, at most 32)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("rerun", help="rerun a stored robot on CPU MuJoCo and compare with its stored fitness", description="Rerun one robot of a results file (default: the run's best by final fitness) with its learned brain for one episode on C MuJoCo, with the run's task, semantics, physics and episode length; print the stored and the rerun fitness (and, for a generation's best, the largest difference from its stored trajectory) as JSON; can write the genome, brain and episode config for mjxevo simulate.")

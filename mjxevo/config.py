@@ -280,21 +280,31 @@ class _DuplicateKey(yaml.YAMLError):
     pass
 
 
-def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+def _unique_keys(loader: _UniqueKeyLoader, node: yaml.MappingNode) -> None:
     first: dict[Any, yaml.Mark] = {}
-    for key_node, _ in node.value:
+    for key_node, value_node in node.value:
         if key_node.tag == "tag:yaml.org,2002:merge":  # `<<:` merges; keys given beside it override, as YAML says
-            continue
-        key = loader.construct_object(key_node, deep=True)
+            key = "<<"
+            merged = value_node.value if isinstance(value_node, yaml.SequenceNode) else [value_node]
+            for sub in merged:  # a mapping written inline here is merged without passing the constructor
+                if isinstance(sub, yaml.MappingNode):
+                    _unique_keys(loader, sub)
+        else:
+            key = loader.construct_object(key_node, deep=True)
         try:
             seen = key in first
         except TypeError:  # an unhashable key: construct_mapping says so
             continue
         if seen:
             a, b = first[key], key_node.start_mark
+            hint = " (merge several with `<<: [*a, *b]`)" if key == "<<" else ""
             raise _DuplicateKey(f"field {key!r} is given twice (line {a.line + 1}, column {a.column + 1} and "
-                                f"line {b.line + 1}, column {b.column + 1})")
+                                f"line {b.line + 1}, column {b.column + 1}){hint}")
         first[key] = key_node.start_mark
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    _unique_keys(loader, node)
     return loader.construct_mapping(node, deep=deep)
 
 

@@ -18,6 +18,7 @@ Non-finite values (NaN, ±∞; SPEC §0 row 20) are left out of every mean and b
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -26,6 +27,7 @@ import re
 import sys
 import warnings
 from collections.abc import Sequence
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -373,27 +375,28 @@ def plot_last_generation(conds: Sequence[Condition], task: str, path: Path) -> F
 RERUN_BEST = 10  # the paper's trajectory figure: the 10 best robots of the last generation, rerun
 
 
-def rerun_best_paths(cond: Condition, count: int = RERUN_BEST, workers: int = 1) -> tuple[np.ndarray, list[tuple[RunData, dict[str, Any]]]]:
+def rerun_best_paths(cond: Condition, count: int = RERUN_BEST, pool: Executor | None = None) -> tuple[np.ndarray, list[tuple[RunData, dict[str, Any]]]]:
     """The (x, y) paths of the condition's `count` best robots of its last generation (`best_members`),
     each rerun on C MuJoCo for one episode of its run's own task, semantics, physics and length
-    (`mjxevo.rerun`), as the original's `acquire_trajectories.py`: an array (robots, 2, samples) in
-    best-first order (runs of other lengths padded with NaN), and the robots."""
-    best = best_members(cond, count)
-    jobs = [(str(run.path), run.name, int(m["individual_id"])) for run, m in best]
+    (`mjxevo.rerun`; on `pool`'s processes if given), as the original's `acquire_trajectories.py`: an
+    array (robots, 2, samples) in best-first order (runs of other lengths padded with NaN at the end),
+    and the robots."""
     from mjxevo.rerun import rerun_path
 
-    if workers > 1 and len(jobs) > 1:
-        from mjxevo.sim.cpu_pool import process_pool
-
-        with process_pool(min(workers, len(jobs))) as pool:
-            paths = list(pool.map(rerun_path, *zip(*jobs)))
-    else:
-        paths = [rerun_path(*job) for job in jobs]
+    best = best_members(cond, count)
+    jobs = [(str(run.path), run.name, int(m["individual_id"])) for run, m in best]
+    paths = list(pool.map(rerun_path, *zip(*jobs))) if pool is not None and jobs else [rerun_path(*job) for job in jobs]
     samples = max((len(p) for p in paths), default=0)
     out = np.full((len(paths), 2, samples), np.nan)
     for k, p in enumerate(paths):
         out[k, :, : len(p)] = p.T
     return out, best
+
+
+def _trim(xy: np.ndarray) -> np.ndarray:
+    """A (2, samples) path as (samples, 2) without its NaN padding at the end."""
+    finite = np.flatnonzero(np.isfinite(xy).all(axis=0))
+    return xy[:, : finite[-1] + 1].T if finite.size else xy[:, :0].T
 
 
 def plot_trajectories(cond: Condition, path: Path, rerun: np.ndarray | None = None) -> Figure:
@@ -407,7 +410,7 @@ def plot_trajectories(cond: Condition, path: Path, rerun: np.ndarray | None = No
     end = "tab:blue" if cond.brain_reproduction == "asexual" else "tab:green"
     paths = []
     if rerun is not None:
-        paths = [xy.T[np.isfinite(xy.T).all(axis=1)] for xy in rerun]
+        paths = [t for t in map(_trim, rerun) if len(t)]
     else:
         for r in cond.runs:
             samples = r.trajectories.get(g)
@@ -522,12 +525,19 @@ def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = 
         atomic_write(out / name, _csv(rows, cols))
         written.append(out / name)
     reran: dict[str, np.ndarray] = {}
-    for c in conds:
-        if rerun_best and c.task == "navigation":
+    navigation = [c for c in conds if c.task == "navigation"] if rerun_best else []
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if navigation and workers > 1:
+            from mjxevo.sim.cpu_pool import process_pool
+
+            jobs = sum(len(best_members(c, rerun_best)) for c in navigation)
+            pool = stack.enter_context(process_pool(min(workers, jobs))) if jobs > 1 else None
+        for c in navigation:
             n = len(best_members(c, rerun_best))  # fewer where the generation has fewer members
             print(f"mjxevo report: {c.name}: rerunning its {n} best robots of generation {c.last_generation} on C MuJoCo",
                   file=sys.stderr, flush=True)
-            reran[c.name], _ = rerun_best_paths(c, rerun_best, workers)
+            reran[c.name], _ = rerun_best_paths(c, rerun_best, pool)
             buf = io.BytesIO()
             np.save(buf, reran[c.name])
             name = out / f"trajectories_{_file_name(c.name)}.npy"

@@ -187,6 +187,12 @@ def test_config_files_read_as_yaml_with_merge_keys_and_errors_naming_the_file(tm
     path = tmp_path / "exp.yaml"
     path.write_text("base: &b {a: 1, c: 3}\nx:\n  <<: *b\n  a: 2\n")  # a key beside a merge overrides it: not twice
     assert load_yaml(path) == {"base": {"a": 1, "c": 3}, "x": {"a": 2, "c": 3}}
+    for text, message in (("a: &a {p: 1}\nb: &b {q: 2}\nx: {<<: *a, <<: *b}\n", "field '<<' is given twice .*`<<: \\[\\*a, \\*b\\]`"),
+                          ("x:\n  <<: {a: 1, a: 2}\n", "field 'a' is given twice \\(line 2, column 8 and line 2, column 14\\)"),
+                          ("x:\n  - {a: 1}\n  - {a: 1, a: 3}\n", "field 'a' is given twice")):
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=message):
+            load_yaml(path)
     path.write_bytes(EXPERIMENT.encode() + b"# caf\xe9\n")  # Latin-1, not UTF-8
     with pytest.raises(ConfigError, match=f"{path}: not UTF-8 text \\(byte {len(EXPERIMENT) + 5}: invalid"):
         load_experiment(path)

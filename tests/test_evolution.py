@@ -426,42 +426,76 @@ def _damage(step_dir: Path, part: str) -> None:
 
 @pytest.mark.parametrize("part", ["meta", "arrays/ocdbt.process_0/d", "all"])
 def test_damaged_newest_checkpoint_resumes_from_the_one_before(tmp_path, capsys, part):
-    # the database holds generation 1 and its checkpoint is damaged: checkpoint 0 is restored, generation 1
-    # is rolled back and learned again, to the same results as an uninterrupted run
+    # the database holds generation 1 of both runs, and run 0's checkpoint 1 is damaged: run 0 restores
+    # checkpoint 0, run 1 is rolled back to its checkpoint 0 beside it, and both end as uninterrupted
+    cfg = _config()
+    ref = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], name="ref")
+    ref.run()
+    s = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=2)
+    s.run()
+    s.close()
+    ck = tmp_path / "out" / "checkpoints"
+    _damage(ck / "t_seed0" / "1", part)
+    capsys.readouterr()
+    resumed = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], resume=True)
+    err = capsys.readouterr().err
+    assert "checkpoint 1 of run t/seed0 cannot be read" in err and "resuming from checkpoint 0" in err
+    assert f"moved to {ck / 't_seed0.damaged' / '1'}" in err and (ck / "t_seed0.damaged" / "1").is_dir()
+    assert [r.generation for r in resumed.runs] == [0, 0]
+    for run in ("t_seed0", "t_seed1"):
+        assert sorted(p.name for p in (ck / run).iterdir() if p.name.isdigit()) == ["0"]
+    resumed.run()
+    assert [resumed.db.dump(r.run_id) for r in resumed.runs] == [ref.db.dump(r.run_id) for r in ref.runs]
+    resumed.close()
+    ref.close()
+
+
+def test_damaged_first_checkpoint_restarts_the_run(tmp_path, capsys):
     cfg = _config()
     ref = _sweep(tmp_path, [(cfg, 0)], name="ref")
     ref.run()
-    s = _sweep(tmp_path, [(cfg, 0)], stop_after=2)
+    s = _sweep(tmp_path, [(cfg, 0)], stop_after=1)  # generation 0 in the database and its checkpoint
     s.run()
     s.close()
-    ck = tmp_path / "out" / "checkpoints" / "t_seed0"
-    _damage(ck / "1", part)
+    _damage(tmp_path / "out" / "checkpoints" / "t_seed0" / "0", "meta")
     capsys.readouterr()
     resumed = _sweep(tmp_path, [(cfg, 0)], resume=True)
     err = capsys.readouterr().err
-    assert "checkpoint 1 of run t/seed0 cannot be read" in err and "resuming from checkpoint 0" in err
-    assert resumed.runs[0].generation == 0 and sorted(p.name for p in ck.iterdir() if p.name.isdigit()) == ["0"]
+    assert "checkpoint 0 of run t/seed0 cannot be read" in err and "resuming from the start" in err
+    assert "found no readable checkpoint; starting at generation 0" in err
+    assert resumed.db.last_generation(resumed.runs[0].run_id) is None
     resumed.run()
     assert resumed.db.dump(resumed.runs[0].run_id) == ref.db.dump(ref.runs[0].run_id)
     resumed.close()
     ref.close()
 
 
-def test_resume_refuses_when_no_checkpoint_can_be_read(tmp_path):
+def test_resume_refuses_unreadable_checkpoints_a_kill_cannot_explain(tmp_path):
     from mjxevo.store.db import ResultsDB
 
     cfg = _config()
-    s = _sweep(tmp_path, [(cfg, 0)], stop_after=2)
+    s = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=2)
     s.run()
     s.close()
-    ck = tmp_path / "out" / "checkpoints" / "t_seed0"
-    for step in ("0", "1"):
-        _damage(ck / step, "meta")
-    with pytest.raises(RuntimeError, match="checkpoint 0 of run t/seed0 cannot be read .*no older checkpoint.*nothing was resumed"):
-        _sweep(tmp_path, [(cfg, 0)], resume=True)
-    with ResultsDB(tmp_path / "out" / "results.sqlite") as db:
-        assert db.last_generation(db.runs()[0]["run_id"]) == 1  # nothing deleted
-    assert sorted(p.name for p in ck.iterdir() if p.name.isdigit()) == ["0", "1"]
+    ck = tmp_path / "out" / "checkpoints"
+
+    def unchanged():
+        with ResultsDB(tmp_path / "out" / "results.sqlite") as db:
+            assert [db.last_generation(r["run_id"]) for r in db.runs()] == [1, 1]  # nothing deleted
+        assert sorted(p.name for p in ck.iterdir()) == ["t_seed0", "t_seed1"]  # nothing moved
+        for run in ("t_seed0", "t_seed1"):
+            assert sorted(p.name for p in (ck / run).iterdir() if p.name.isdigit()) == ["0", "1"]
+
+    _damage(ck / "t_seed1" / "0", "meta")  # run 0 falls back to 0, so run 1 needs its unreadable 0
+    _damage(ck / "t_seed0" / "1", "meta")
+    with pytest.raises(RuntimeError, match="need generation 0 of t/seed1, whose checkpoint cannot be read .*nothing was resumed or deleted"):
+        _sweep(tmp_path, [(cfg, 0), (cfg, 1)], resume=True)
+    unchanged()
+    _damage(ck / "t_seed0" / "0", "meta")  # the database 2 generations ahead of any readable checkpoint
+    with pytest.raises(RuntimeError, match="holds generations up to 1 of run t/seed0, but it has no readable checkpoint in "
+                       ".*checkpoint 1 cannot be read .*checkpoint 0 cannot be read .*nothing was resumed or deleted"):
+        _sweep(tmp_path, [(cfg, 0), (cfg, 1)], resume=True)
+    unchanged()
 
 
 def test_each_checkpoint_is_flushed_to_disk_before_the_next_generation(tmp_path, monkeypatch):

@@ -154,6 +154,36 @@ def test_best_bodies_of_the_last_generation(files, tmp_path):
     assert len(report.best_members(rot)) == 5 and len(report.best_members(rot, 2)) == 2
 
 
+def test_rerun_best_paths_pad_runs_of_other_lengths(files, tmp_path, monkeypatch):
+    # the reruns themselves are tested on real runs (test_rerun.py); here their stacking: best first,
+    # shorter paths padded with NaN at the end, the padding (not a NaN inside a path) left out of the figure
+    import mjxevo.rerun
+
+    calls = []
+
+    def fake(path, run, individual):
+        calls.append((run, individual))
+        n = 3 if run.endswith("seed1") else 5
+        xy = np.column_stack([np.arange(n) + individual, -np.arange(n) * 0.1])
+        if run.endswith("seed2"):  # seed 2's best: a NaN inside its path
+            xy[1] = np.nan
+        return xy
+
+    monkeypatch.setattr(mjxevo.rerun, "rerun_path", fake)
+    nav, _ = report.conditions(report.load_runs(files))
+    paths, best = report.rerun_best_paths(nav, 3)
+    assert calls == [(r.name, m["individual_id"]) for r, m in best] and [r.seed for r, _ in best] == [2, 1, 0]
+    assert paths.shape == (3, 2, 5)
+    np.testing.assert_array_equal(paths[1, :, :3], fake(str(best[1][0].path), "nav-a/seed1", best[1][1]["individual_id"]).T)
+    assert np.isnan(paths[1, :, 3:]).all() and np.isnan(paths[0, :, 1]).all() and np.isfinite(paths[2]).all()
+    fig = report.plot_trajectories(nav, tmp_path / "t.png", paths)
+    lines = fig.axes[0].lines
+    assert len(lines) == 3 * 3 + 1  # a path and its two ends per robot, then the start's placeholder
+    assert [len(line.get_xdata()) for line in lines[0:9:3]] == [5, 3, 5]  # each path to its last finite sample
+    assert [tuple(line.get_xdata()) for line in lines[2:9:3]] == [(paths[k, 0, n - 1],) for k, n in enumerate((5, 3, 5))]
+    assert "the 3 best robots of generation 1, rerun" in fig.axes[0].get_title()
+
+
 def test_members_follow_population_order(files):
     with ResultsDB(files[0]) as db:
         run = db.runs()[1]["run_id"]

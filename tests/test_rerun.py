@@ -171,7 +171,7 @@ def test_report_reruns_the_best_robots_paths(tiny_run, tmp_path, capsys):
         rid = next(r["run_id"] for r in db.runs() if r["name"] == RUNS[0])
         top, stored = db.trajectory(rid, 1)
     k = [m["individual_id"] for _, m in best].index(top)
-    if rerun(tiny_run, RUNS[0], top).shared_genes == 0:
-        np.testing.assert_array_equal(paths[k], stored[:, :2].T)
+    assert rerun(tiny_run, RUNS[0], top).shared_genes == 0  # this seed's best: else its rerun differs (test above)
+    np.testing.assert_array_equal(paths[k], stored[:, :2].T)
     fig = report.plot_trajectories(nav, tmp_path / "t.png", paths)
     assert len(fig.axes[0].lines) == 1 + 3 * 3  # the start's placeholder, then a path and its two ends per robot

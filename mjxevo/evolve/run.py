@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
+import errno
 import hashlib
 import importlib.metadata
 import importlib.util
@@ -38,7 +39,7 @@ from mjxevo.config import MAX_SEED, ConfigError, ExperimentConfig, check_seed
 from mjxevo.evolve.learning import LearnJob, learn, resting_samples
 from mjxevo.evolve.population import Individual, initial_population, rank_fitness, reproduce, select_parents, select_survivors
 from mjxevo.store.db import GenerationRecord, IndividualRecord, ResultsDB, canonical_json
-from mjxevo.store.files import fsync_tree
+from mjxevo.store.files import fsync_dir, fsync_tree
 
 
 class RunExistsError(RuntimeError):
@@ -211,21 +212,27 @@ class Sweep:
         may be one generation ahead of its checkpoint; and runs are checkpointed one after another, so
         a sweep killed mid-step may have some runs one generation ahead of the others. Those are
         rolled back to their previous checkpoint (two are kept), so that every generation is learned
-        in the same batches as in an uninterrupted sweep."""
-        last, read = {}, {}
+        in the same batches as in an uninterrupted sweep. A newest checkpoint that cannot be read (a
+        power loss, `_newest_readable`) counts as not written, and is moved aside, not deleted."""
+        last, read, damaged = {}, {}, {}
         for run in self.runs:
-            step, read[run.name] = self._newest_readable(run)
+            step, read[run.name], damaged[run.name] = self._newest_readable(run)
             last[run.name] = -1 if step is None else step
             stored = self.db.last_generation(run.run_id)
             stored = -1 if stored is None else stored
             if not last[run.name] <= stored <= last[run.name] + 1:
                 where = self._managers[run.name].directory
-                ck = f"its checkpoint ({where}) is at generation {last[run.name]}" if step is not None else f"it has no checkpoint in {where}"
+                bad = "; ".join(f"checkpoint {k} cannot be read ({why})" for k, why in damaged[run.name])
+                if step is not None:
+                    ck = f"its {'newest readable ' if bad else ''}checkpoint ({where}) is at generation {last[run.name]}"
+                else:
+                    ck = f"it has no {'readable ' if bad else ''}checkpoint in {where}"
                 held = f"generations up to {stored}" if stored >= 0 else "no generation"
                 raise RunExistsError(
-                    f"{self.db.path}: --resume: the database holds {held} of run {run.name}, but {ck}; "
-                    "a killed run leaves at most one generation more in the database than in its checkpoint, "
-                    "so part of this output was changed by hand or lost: nothing was resumed or deleted"
+                    f"{self.db.path}: --resume: the database holds {held} of run {run.name}, but {ck}"
+                    + (f" ({bad})" if bad else "") + "; a killed run leaves at most one generation more in the "
+                    "database than in its checkpoint, so part of this output was changed by hand or lost: "
+                    "nothing was resumed or deleted"
                 )
         unfinished = [last[r.name] for r in self.runs if last[r.name] < r.config.evolution.generations - 1]
         floor = min(unfinished) if unfinished else None
@@ -236,20 +243,42 @@ class Sweep:
         targets = {r.name: last[r.name] if floor is None else min(last[r.name], floor) for r in self.runs}
         for run in self.runs:  # every restore (and its checks) before anything is deleted
             mgr, target = self._managers[run.name], targets[run.name]
-            if target >= 0:
-                if target not in mgr.all_steps():
-                    raise RunExistsError(f"{mgr.directory}: --resume: the sweep's other runs need generation {target} of "
-                                         f"{run.name}, whose checkpoint is gone (steps {sorted(mgr.all_steps())})")
-                self._apply(run, *(read[run.name] if target == last[run.name] else self._read(run, target)))
+            if target < 0:
+                continue
+            if target not in mgr.all_steps():
+                raise RunExistsError(f"{mgr.directory}: --resume: the sweep's other runs need generation {target} of "
+                                     f"{run.name}, whose checkpoint is gone (steps {sorted(mgr.all_steps())})")
+            if target == last[run.name]:
+                self._apply(run, *read[run.name])
+                continue
+            try:
+                self._apply(run, *self._read(run, target))
+            except RunExistsError:
+                raise
+            except Exception as e:
+                raise RunExistsError(f"{mgr.directory}: --resume: the sweep's other runs need generation {target} of "
+                                     f"{run.name}, whose checkpoint cannot be read ({_why(e)}): nothing was resumed or deleted") from e
         for run in self.runs:
             mgr, target = self._managers[run.name], targets[run.name]
+            aside = []
+            for step, why in damaged[run.name]:  # kept for a look, out of the manager's folder
+                dest = _free_path(Path(mgr.directory).parent / f"{Path(mgr.directory).name}.damaged" / str(step))
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(Path(mgr.directory) / str(step), dest)
+                aside.append(f"checkpoint {step} of run {run.name} cannot be read ({why}); moved to {dest}")
+            if aside:
+                mgr.reload()
+                start = f"checkpoint {target}" if target >= 0 else "the start"
+                print(f"{mgr.directory}: --resume: " + "; ".join(aside) + f"; resuming from {start}", file=sys.stderr)
             for step in mgr.all_steps():  # checkpoints first: a kill in between leaves a valid state
-                if step > target:  # (a damaged one included)
+                if step > target:
                     mgr.delete(step)
+            fsync_dir(mgr.directory)  # and a power loss: the deletions on disk before the database's
             self.db.delete_generations_after(run.run_id, target)
         starts = sorted({r.generation + 1 for r in self.runs if not r.done})
         if all(v < 0 for v in last.values()):
-            print(f"{self.out}: --resume found no checkpoint; starting at generation 0", file=sys.stderr)
+            print(f"{self.out}: --resume found no {'readable ' if any(damaged.values()) else ''}checkpoint; "
+                  "starting at generation 0", file=sys.stderr)
         elif starts:
             print(f"{self.out}: resuming {len(self.runs)} run(s) at generation {', '.join(map(str, starts))}", file=sys.stderr)
 
@@ -397,24 +426,24 @@ class Sweep:
         mgr.wait_until_finished()
         fsync_tree(Path(mgr.directory) / str(run.generation))  # before the next generation's database write
 
-    def _newest_readable(self, run: Run) -> tuple[int | None, tuple | None]:
-        """The run's newest checkpoint that can be read, and what it holds. A power loss can leave the
-        newest one damaged (orbax renames it into place before its files reach the disk; `_checkpoint`
-        flushes them right after): the one before it is then used, with a warning, and the database's
-        generation after it is rolled back as after a kill."""
-        mgr = self._managers[run.name]
-        steps = sorted(mgr.all_steps(), reverse=True)
-        for k, step in enumerate(steps):
+    def _newest_readable(self, run: Run) -> tuple[int | None, tuple | None, list[tuple[int, str]]]:
+        """The run's newest checkpoint that can be read, what it holds, and the newer ones that cannot
+        (step, why). A power loss can damage the newest (orbax renames it into place before its files
+        reach the disk; `_checkpoint` flushes them right after, before the next generation's database
+        write), so the one before it is then the run's state; `_resume` checks the database against it
+        as after a kill. Errors that say nothing about the files (memory, permissions, too many open
+        files) are raised."""
+        damaged: list[tuple[int, str]] = []
+        for step in sorted(self._managers[run.name].all_steps(), reverse=True):
             try:
-                return int(step), self._read(run, int(step))
+                return int(step), self._read(run, int(step)), damaged
             except RunExistsError:
                 raise
             except Exception as e:  # what orbax, tensorstore or json raise on a damaged file
-                where = f"{mgr.directory}: --resume: checkpoint {step} of run {run.name} cannot be read ({type(e).__name__}: {str(e)[:300]})"
-                if k + 1 == len(steps):
-                    raise RunExistsError(f"{where}, and there is no older checkpoint to resume from: nothing was resumed or deleted") from e
-                print(f"{where}; resuming from checkpoint {steps[k + 1]}", file=sys.stderr)
-        return None, None
+                if isinstance(e, MemoryError) or (isinstance(e, OSError) and e.errno in _NOT_DAMAGE):
+                    raise
+                damaged.append((int(step), _why(e)))
+        return None, None, damaged
 
     def _read(self, run: Run, step: int) -> tuple[dict, dict, list]:
         r = self._managers[run.name].restore(step, args=ocp.args.Composite(arrays=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()))
@@ -468,6 +497,23 @@ class Sweep:
 def config_digest(config: ExperimentConfig) -> str:
     """SHA-256 of the config as the database stores it (canonical JSON)."""
     return hashlib.sha256(canonical_json(config.to_dict()).encode()).hexdigest()
+
+
+# OSError codes of a checkpoint read that say nothing about the checkpoint's files
+_NOT_DAMAGE = frozenset({errno.EACCES, errno.EPERM, errno.EMFILE, errno.ENFILE, errno.ENOMEM, errno.EINTR, errno.EAGAIN})
+
+
+def _why(e: BaseException) -> str:
+    return f"{type(e).__name__}: {str(e)[:300]}"
+
+
+def _free_path(path: Path) -> Path:
+    """`path`, or `path.1`, `path.2`, ...: the first that does not exist."""
+    k, out = 0, path
+    while out.exists():
+        k += 1
+        out = path.with_name(f"{path.name}.{k}")
+    return out
 
 
 def _pad(curve: np.ndarray | None, n: int) -> np.ndarray:

@@ -29,7 +29,7 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
-    _fsync_dir(path.parent)  # the rename itself
+    fsync_dir(path.parent)  # the rename itself
 
 
 def fsync_tree(path: str | Path) -> None:
@@ -44,11 +44,12 @@ def fsync_tree(path: str | Path) -> None:
                 os.fsync(fd)
             finally:
                 os.close(fd)
-        _fsync_dir(folder)
-    _fsync_dir(path.parent)
+        fsync_dir(folder)
+    fsync_dir(path.parent)
 
 
-def _fsync_dir(path: str | Path) -> None:
+def fsync_dir(path: str | Path) -> None:
+    """Flush a folder's entries (files created, renamed or deleted in it) to disk."""
     with contextlib.suppress(OSError):  # POSIX; folders cannot be opened everywhere (Windows)
         dir_fd = os.open(path, os.O_RDONLY)
         try:
