@@ -463,7 +463,9 @@ def plot_best_bodies(cond: Condition, path: Path) -> Figure:
     best = best_members(cond)
     fig = _figure(figsize=(2.6 * max(len(best), 1), 3.0))
     axes = fig.subplots(1, max(len(best), 1), squeeze=False)[0]
-    rule = str(cond.runs[0].config.get("semantics", {}).get("cppn_rule", "argmin"))
+    from mjxevo.rerun import stored_semantics
+
+    rule = stored_semantics(cond.runs[0].config, f"{cond.runs[0].path}: run {cond.runs[0].name!r}").cppn_rule
     for ax, (run, m) in zip(axes, best):
         with ResultsDB(run.path, readonly=True) as db:
             genome = db.individual(run.run_id, m["individual_id"]).body_genome
@@ -525,17 +527,16 @@ def write_report(paths: Sequence[str | Path], out: str | Path, *, plots: bool = 
         atomic_write(out / name, _csv(rows, cols))
         written.append(out / name)
     reran: dict[str, np.ndarray] = {}
-    navigation = [c for c in conds if c.task == "navigation"] if rerun_best else []
+    # fewer than rerun_best where a generation has fewer members
+    picks = {c.name: len(best_members(c, rerun_best)) for c in conds if rerun_best and c.task == "navigation"}
     with contextlib.ExitStack() as stack:
         pool = None
-        if navigation and workers > 1:
+        if workers > 1 and sum(picks.values()) > 1:
             from mjxevo.sim.cpu_pool import process_pool
 
-            jobs = sum(len(best_members(c, rerun_best)) for c in navigation)
-            pool = stack.enter_context(process_pool(min(workers, jobs))) if jobs > 1 else None
-        for c in navigation:
-            n = len(best_members(c, rerun_best))  # fewer where the generation has fewer members
-            print(f"mjxevo report: {c.name}: rerunning its {n} best robots of generation {c.last_generation} on C MuJoCo",
+            pool = stack.enter_context(process_pool(min(workers, sum(picks.values()))))
+        for c in (c for c in conds if c.name in picks):
+            print(f"mjxevo report: {c.name}: rerunning its {picks[c.name]} best robots of generation {c.last_generation} on C MuJoCo",
                   file=sys.stderr, flush=True)
             reran[c.name], _ = rerun_best_paths(c, rerun_best, pool)
             buf = io.BytesIO()

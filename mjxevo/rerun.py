@@ -73,14 +73,23 @@ class Rerun:
         return out
 
 
+def stored_semantics(config: dict[str, Any], where: str) -> Semantics:
+    """The semantics of a run's stored config (ExperimentConfig.to_dict); fields it lacks (added to
+    mjxevo after the run) take its profile's values, as the run had."""
+    try:
+        stored = dict(config["semantics"])
+        return semantics(str(stored.pop("profile")), **stored)
+    except KeyError as e:
+        raise ConfigError(f"{where}: the stored config has no {e.args[0]!r}") from None
+    except ConfigError as e:
+        raise ConfigError(f"{where}: stored config: {e}") from None
+
+
 def stored_episode_settings(config: dict[str, Any], where: str) -> tuple[str, Semantics, Physics, float]:
-    """The task, semantics, physics and episode length of a run's stored config (ExperimentConfig.to_dict);
-    semantics fields it lacks (added to mjxevo after the run) take its profile's values."""
+    """The task, semantics (`stored_semantics`), physics and episode length of a run's stored config."""
+    sem = stored_semantics(config, where)
     try:
         task = str(config["task"])
-        stored = dict(config["semantics"])
-        # fields added after a run was made take its profile's value, as the run had
-        sem = semantics(str(stored.pop("profile")), **stored)
         physics = from_mapping(Physics, config["physics"], f"{where}: physics")
     except KeyError as e:
         raise ConfigError(f"{where}: the stored config has no {e.args[0]!r}") from None

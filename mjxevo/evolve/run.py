@@ -251,13 +251,11 @@ class Sweep:
             if target == last[run.name]:
                 self._apply(run, *read[run.name])
                 continue
-            try:
-                self._apply(run, *self._read(run, target))
-            except RunExistsError:
-                raise
-            except Exception as e:
+            got, why = self._try_read(run, target)
+            if got is None:
                 raise RunExistsError(f"{mgr.directory}: --resume: the sweep's other runs need generation {target} of "
-                                     f"{run.name}, whose checkpoint cannot be read ({_why(e)}): nothing was resumed or deleted") from e
+                                     f"{run.name}, whose checkpoint cannot be read ({why}): nothing was resumed or deleted")
+            self._apply(run, *got)
         for run in self.runs:
             mgr, target = self._managers[run.name], targets[run.name]
             aside = []
@@ -435,15 +433,23 @@ class Sweep:
         files) are raised."""
         damaged: list[tuple[int, str]] = []
         for step in sorted(self._managers[run.name].all_steps(), reverse=True):
-            try:
-                return int(step), self._read(run, int(step)), damaged
-            except RunExistsError:
-                raise
-            except Exception as e:  # what orbax, tensorstore or json raise on a damaged file
-                if isinstance(e, MemoryError) or (isinstance(e, OSError) and e.errno in _NOT_DAMAGE):
-                    raise
-                damaged.append((int(step), _why(e)))
+            got, why = self._try_read(run, int(step))
+            if got is not None:
+                return int(step), got, damaged
+            damaged.append((int(step), why))
         return None, None, damaged
+
+    def _try_read(self, run: Run, step: int) -> tuple[tuple | None, str | None]:
+        """(`_read(run, step)`, None), or (None, why) where the checkpoint's files cannot be read;
+        errors that say nothing about them (memory, permissions, too many open files) are raised."""
+        try:
+            return self._read(run, step), None
+        except RunExistsError:
+            raise
+        except Exception as e:  # what orbax, tensorstore or json raise on a damaged file
+            if isinstance(e, MemoryError) or (isinstance(e, OSError) and e.errno in _NOT_DAMAGE):
+                raise
+            return None, f"{type(e).__name__}: {str(e)[:300]}"
 
     def _read(self, run: Run, step: int) -> tuple[dict, dict, list]:
         r = self._managers[run.name].restore(step, args=ocp.args.Composite(arrays=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()))
@@ -501,10 +507,6 @@ def config_digest(config: ExperimentConfig) -> str:
 
 # OSError codes of a checkpoint read that say nothing about the checkpoint's files
 _NOT_DAMAGE = frozenset({errno.EACCES, errno.EPERM, errno.EMFILE, errno.ENFILE, errno.ENOMEM, errno.EINTR, errno.EAGAIN})
-
-
-def _why(e: BaseException) -> str:
-    return f"{type(e).__name__}: {str(e)[:300]}"
 
 
 def _free_path(path: Path) -> Path:
