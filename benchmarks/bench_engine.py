@@ -234,10 +234,9 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--buckets", type=int, nargs="*", default=None)
     p.add_argument("--bucket-sets", nargs="*", choices=["jax", "warp", "warp8k", "warp16k", "warp32k"], default=None,
-                   help="time the engine's bucket sets in turn: engine.DEFAULT_BUCKETS (jax), WARP_BUCKETS (warp: up to 16,384 "
-                        "since session 27), the Warp buckets up to 8,192 (warp8k, the old default) and warp8k with every "
-                        "1,024 up to 16,384 (warp16k, now the same as warp), and warp with every 2,048 up to 32,768 "
-                        "(warp32k: a study's round in fewer chunks); overrides --buckets")
+                   help="time the engine's bucket sets in turn: engine.DEFAULT_BUCKETS (jax), WARP_BUCKETS (warp: up to 32,768 "
+                        "since session 33; warp32k is the same set), the Warp buckets up to 8,192 (warp8k, the default "
+                        "up to session 26) and up to 16,384 (warp16k, sessions 27-32); overrides --buckets")
     p.add_argument("--cpu-episodes", type=int, default=0, help="CPU MuJoCo baseline episodes (0: skip)")
     p.add_argument("--cpu-workers", type=int, default=os.cpu_count())
     p.add_argument("--padding", type=int, default=0, help="padding study on this many bodies (0: skip)")
@@ -295,9 +294,9 @@ def main() -> None:
         from mjxevo.sim.engine import DEFAULT_BUCKETS, WARP_BUCKETS
 
         warp8k = tuple(b for b in WARP_BUCKETS if b <= 8192)  # the engine's Warp buckets up to session 26
-        warp32k = (*WARP_BUCKETS, *range(WARP_BUCKETS[-1] + 2048, 32769, 2048))
-        named = {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS, "warp8k": warp8k, "warp16k": WARP_BUCKETS,  # warp16k: the old name
-                 "warp32k": warp32k}
+        warp16k = tuple(b for b in WARP_BUCKETS if b <= 16384)  # sessions 27-32
+        named = {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS, "warp8k": warp8k, "warp16k": warp16k,
+                 "warp32k": WARP_BUCKETS}  # warp32k: the name of the default before session 33
         sets = [(n, named[n]) for n in a.bucket_sets] if a.bucket_sets else [(None, a.buckets)]
         for impl, (bn, bs), mb, cb, cg, sh in [(i, b, m, c, g, h) for i in a.impl for b in sets for m in a.merge_below
                                                for c in a.cpu_below for g in a.cpu_group_episodes for h in a.cpu_group_share]:

@@ -65,8 +65,10 @@ def test_config_engine_mjx_warp_builds_a_warp_engine(tmp_path, monkeypatch):
     # Warp's finer buckets above 2,048: a sweep's 4,380 episodes pad to 4,608 slots, not 6,144
     assert (warp_engine.bucket(4380), jax_engine.bucket(4380)) == (4608, 6144)
     assert (warp_engine.bucket(2048), warp_engine.bucket(2049), warp_engine.bucket(8192)) == (2048, 2560, 8192)
-    # and every 1,024 above 8,192, up to 16,384: a sweep round's big template group runs as fewer chunks
-    assert (warp_engine.bucket(8193), warp_engine.bucket(16384), warp_engine.buckets[-1]) == (9216, 16384, 16384)
+    # and every 1,024 above 8,192, every 2,048 above 16,384, up to 32,768: a study round's big template
+    # group (22,890 episodes at 40 runs) runs as one chunk
+    assert (warp_engine.bucket(8193), warp_engine.bucket(16384), warp_engine.bucket(16385)) == (9216, 16384, 18432)
+    assert (warp_engine.bucket(22890), warp_engine.buckets[-1]) == (24576, 32768)
 
 
 def test_flat_body_with_more_contacts_than_the_jax_cap_is_not_dropped(tmp_path):

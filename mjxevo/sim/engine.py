@@ -66,7 +66,11 @@ DEFAULT_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, 3072, 4096, 614
 # Up to 16,384 (every 1,024 above 8,192): a sweep's navigation round has thousands of episodes in one
 # template, and a study-sized round of diverse bodies ran 10-17 % faster in chunks of at most 16,384
 # than 8,192 (H200, sessions 25 and 27: buckets16k_*_warp_h200.json), at 4.2 GiB of GPU memory.
-WARP_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, *range(2560, 8193, 512), *range(9216, 16385, 1024))
+# Up to 32,768 (every 2,048 above 16,384): the 80-run study's navigation round (40 runs, its 19-hinge
+# group 22,890 episodes) ran 8 % faster as one chunk of 24,576 than as 16,384 + 6,656, in both
+# orders (H100, session 33: study_round_navigation40_*_warp_h100.json).
+WARP_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, *range(2560, 8193, 512), *range(9216, 16385, 1024),
+                *range(18432, 32769, 2048))
 DEFAULT_GPU_MERGE_BELOW = 1024
 # (max_hinges, slack) of the default template library per backend. A GPU compiles each program in
 # 15-60 s and runs small groups latency-bound (H100: >= 0.9 ms a step), so it wants few, large
