@@ -460,15 +460,21 @@ def plot_best_bodies(cond: Condition, path: Path) -> Figure:
     from mjxevo.body import develop
     from mjxevo.body import genotype as body_genotype
 
+    from mjxevo.rerun import stored_semantics
+
     best = best_members(cond)
     fig = _figure(figsize=(2.6 * max(len(best), 1), 3.0))
     axes = fig.subplots(1, max(len(best), 1), squeeze=False)[0]
-    from mjxevo.rerun import stored_semantics
-
-    rule = stored_semantics(cond.runs[0].config, f"{cond.runs[0].path}: run {cond.runs[0].name!r}").cppn_rule
+    genomes: dict[tuple[Path, int, int], str] = {}
+    for results in dict.fromkeys(run.path for run, _ in best):  # each file opened once
+        with ResultsDB(results, readonly=True) as db:
+            for run, m in best:
+                if run.path == results:
+                    genomes[results, run.run_id, m["individual_id"]] = db.individual(run.run_id, m["individual_id"]).body_genome
     for ax, (run, m) in zip(axes, best):
-        with ResultsDB(run.path, readonly=True) as db:
-            genome = db.individual(run.run_id, m["individual_id"]).body_genome
+        # each robot with its own run's rule: runs of one condition may differ in semantics overrides
+        rule = stored_semantics(run.config, f"{run.path}: run {run.name!r}").cppn_rule
+        genome = genomes[run.path, run.run_id, m["individual_id"]]
         body = develop(body_genotype.deserialize(genome, f"{run.path}: individual {m['individual_id']}"), rule)
         cells = body.grid_positions()
         for mod, (x, y, z) in zip(body.modules, cells):

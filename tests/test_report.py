@@ -4,6 +4,7 @@ the pooled last generation, the CSV tables, the figures, and errors on bad input
 from __future__ import annotations
 
 import csv
+import dataclasses
 import functools
 import json
 import math
@@ -152,6 +153,41 @@ def test_best_bodies_of_the_last_generation(files, tmp_path):
         assert len(ax.patches) == body.num_modules  # one cell per module
         assert f"#{m['individual_id']}" in ax.get_title()
     assert len(report.best_members(rot)) == 5 and len(report.best_members(rot, 2)) == 2
+
+
+def test_best_bodies_are_each_their_own_runs(tmp_path):
+    """Two runs of one condition in one file number their robots alike; each drawn body is its own
+    run's genome developed with its own run's CPPN rule (seed 1 overrides it)."""
+    path = tmp_path / "r.sqlite"
+    argmax = dict(NAV, semantics=dict(profile="reference", cppn_rule="argmax"))
+    genomes, rules = {}, {0: "argmin", 1: "argmax"}
+    # random initial genomes whose module counts tell their run's rule and genome from the other run's
+    rngs = {(0, 0): 111, (0, 1): 121, (0, 2): 141, (1, 0): 109, (1, 1): 116, (1, 2): 118}
+    with ResultsDB(path) as db:
+        for seed, config in ((0, NAV), (1, argmax)):
+            run = db.run_id(f"nav-a/seed{seed}", seed, config, {"mjxevo": "test"})
+            inds = []
+            for i in range(3):
+                genomes[seed, i] = body_genotype.serialize(body_genotype.random_initial_genome(np.random.default_rng(rngs[seed, i])))
+                inds.append(dataclasses.replace(_ind(i, 0, 0.0, 2.0 * i + seed), body_genome=genomes[seed, i]))
+            db.write_generation(run, GenerationRecord(0, tuple(inds), (2, 1, 0), 4.0 + seed, 2.0 + seed, 1.0, 3, 0, None))
+
+    def modules(seed, i, rule):
+        return develop(body_genotype.deserialize(genomes[seed, i]), rule).num_modules
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the runs' configs differ (averaged with a warning)
+        (nav,) = report.conditions(report.load_runs([path]))
+    best = report.best_members(nav)
+    assert [(r.seed, m["individual_id"]) for r, m in best] == [(1, 2), (0, 2), (1, 1), (0, 1), (1, 0)]
+    for r, m in best:  # a drawing with the other run's rule, or its robot of the same id, has another count
+        right, i = modules(r.seed, m["individual_id"], rules[r.seed]), m["individual_id"]
+        assert right != modules(r.seed, i, rules[1 - r.seed]) and right != modules(1 - r.seed, i, rules[r.seed])
+    fig = report.plot_best_bodies(nav, tmp_path / "b.png")
+    assert [len(ax.patches) for ax in fig.axes[:5]] == [modules(r.seed, m["individual_id"], rules[r.seed]) for r, m in best]
+    assert (tmp_path / "b.png").stat().st_size > 0
+    with ResultsDB(path, readonly=True) as db:  # the drawing went to its own file, the results are intact
+        assert len(db.runs()) == 2
 
 
 def test_rerun_best_paths_pad_runs_of_other_lengths(files, tmp_path, monkeypatch):
