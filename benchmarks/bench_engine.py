@@ -296,7 +296,7 @@ def main() -> None:
         warp8k = tuple(b for b in WARP_BUCKETS if b <= 8192)  # the engine's Warp buckets up to session 26
         warp16k = tuple(b for b in WARP_BUCKETS if b <= 16384)  # sessions 27-32
         named = {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS, "warp8k": warp8k, "warp16k": warp16k,
-                 "warp32k": WARP_BUCKETS}  # warp32k: the name of the default before session 33
+                 "warp32k": WARP_BUCKETS}  # warp32k: this set's name before it became the default (session 33)
         sets = [(n, named[n]) for n in a.bucket_sets] if a.bucket_sets else [(None, a.buckets)]
         for impl, (bn, bs), mb, cb, cg, sh in [(i, b, m, c, g, h) for i in a.impl for b in sets for m in a.merge_below
                                                for c in a.cpu_below for g in a.cpu_group_episodes for h in a.cpu_group_share]:
