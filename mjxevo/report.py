@@ -459,7 +459,6 @@ def plot_best_bodies(cond: Condition, path: Path) -> Figure:
 
     from mjxevo.body import develop
     from mjxevo.body import genotype as body_genotype
-
     from mjxevo.rerun import stored_semantics
 
     best = best_members(cond)
