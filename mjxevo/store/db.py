@@ -116,6 +116,11 @@ def _unreal(value: float | int | None) -> float:
     return math.nan if value is None else float(value)
 
 
+def _descriptors(values: Sequence[Any]) -> dict[str, float]:
+    """The descriptor columns of a row, in DESCRIPTOR_KEYS order, as stored (NULL reads as NaN)."""
+    return {k: (int(v) if k in _INTEGER_DESCRIPTORS else _unreal(v)) for k, v in zip(DESCRIPTOR_KEYS, values)}
+
+
 def _integer(value: Any, what: str) -> int:
     if isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{what} must be an integer, got {value!r}")
@@ -573,7 +578,7 @@ class ResultsDB:
                 starting_fitness=_unreal(r[4]),
                 final_fitness=_unreal(r[5]),
                 num_hinges=int(r[6]),
-                **{k: (int(v) if k in _INTEGER_DESCRIPTORS else _unreal(v)) for k, v in zip(DESCRIPTOR_KEYS, r[7:])},
+                **_descriptors(r[7:]),
             )
             for r in rows
         ]
@@ -616,9 +621,6 @@ class ResultsDB:
             ],
             dtype=np.float64,
         )
-        descriptors: dict[str, float] = {
-            k: (int(v) if k in _INTEGER_DESCRIPTORS else _unreal(v)) for k, v in zip(DESCRIPTOR_KEYS, row[7:])
-        }
         return IndividualRecord(
             individual_id=iid,
             generation_born=int(row[1]),
@@ -628,7 +630,7 @@ class ResultsDB:
             starting_fitness=_unreal(row[4]),
             final_fitness=_unreal(row[5]),
             num_hinges=int(row[6]),
-            descriptors=descriptors,
+            descriptors=_descriptors(row[7:]),
             learning_curve=curve,
         )
 
