@@ -52,6 +52,13 @@ def _sweep(tmp_path, configs_seeds, name="out", **kw):
     return Sweep(configs_seeds, tmp_path / name, progress=False, engines=engines, **kw)
 
 
+def _run_and_close(tmp_path, configs_seeds, **kw) -> None:
+    """A sweep run (to its stop_after, if given) and closed, as a killed one leaves its folder."""
+    s = _sweep(tmp_path, configs_seeds, **kw)
+    s.run()
+    s.close()
+
+
 def _ind(i, final, start=0.0):
     return P.Individual(i, 0, (), None, None, np.full(6762, float(i)), final_fitness=final, starting_fitness=start)
 
@@ -262,9 +269,7 @@ def test_learning_does_not_depend_on_batch_mates(monkeypatch):
 
 def test_existing_output_needs_resume(tmp_path):
     cfg = _config(evolution={"population_size": 6, "offspring_size": 3, "generations": 1})
-    s = _sweep(tmp_path, [(cfg, 0)])
-    s.run()
-    s.close()
+    _run_and_close(tmp_path, [(cfg, 0)])
     with pytest.raises(RuntimeError, match="--resume"):
         _sweep(tmp_path, [(cfg, 0)])
 
@@ -281,9 +286,7 @@ def test_parse_seeds():
 def test_resume_refuses_a_database_ahead_of_its_checkpoints(tmp_path):
     # a resume may drop the one generation a kill leaves between the database and the checkpoint, no more
     cfg = _config()
-    s = _sweep(tmp_path, [(cfg, 0)], stop_after=2)
-    s.run()
-    s.close()
+    _run_and_close(tmp_path, [(cfg, 0)], stop_after=2)
     import shutil
 
     shutil.rmtree(tmp_path / "out" / "checkpoints" / "t_seed0")
@@ -297,9 +300,7 @@ def test_resume_refuses_a_database_ahead_of_its_checkpoints(tmp_path):
 
 def test_resume_refuses_runs_the_output_was_not_started_with(tmp_path, capsys):
     cfg = _config()
-    s = _sweep(tmp_path, [(cfg, 0)], stop_after=1)
-    s.run()
-    s.close()
+    _run_and_close(tmp_path, [(cfg, 0)], stop_after=1)
     with pytest.raises(RuntimeError, match="holds run\\(s\\) t/seed0, not t/seed1"):
         _sweep(tmp_path, [(cfg, 1)], resume=True)
     # a part of a sweep, even one that has not started: the rest would fall generations behind
@@ -395,9 +396,7 @@ def test_resume_refuses_checkpoints_of_another_run_and_runs_out_of_step(tmp_path
     from mjxevo.store.db import ResultsDB
 
     cfg = _config()
-    s = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=1)
-    s.run()
-    s.close()
+    _run_and_close(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=1)
     ck = tmp_path / "out" / "checkpoints"
     (ck / "t_seed0").rename(ck / "swap")
     (ck / "t_seed1").rename(ck / "t_seed0")
@@ -431,9 +430,7 @@ def test_damaged_newest_checkpoint_resumes_from_the_one_before(tmp_path, capsys,
     cfg = _config()
     ref = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], name="ref")
     ref.run()
-    s = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=2)
-    s.run()
-    s.close()
+    _run_and_close(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=2)
     ck = tmp_path / "out" / "checkpoints"
     _damage(ck / "t_seed0" / "1", part)
     capsys.readouterr()
@@ -454,9 +451,7 @@ def test_damaged_first_checkpoint_restarts_the_run(tmp_path, capsys):
     cfg = _config()
     ref = _sweep(tmp_path, [(cfg, 0)], name="ref")
     ref.run()
-    s = _sweep(tmp_path, [(cfg, 0)], stop_after=1)  # generation 0 in the database and its checkpoint
-    s.run()
-    s.close()
+    _run_and_close(tmp_path, [(cfg, 0)], stop_after=1)  # generation 0 in the database and its checkpoint
     _damage(tmp_path / "out" / "checkpoints" / "t_seed0" / "0", "meta")
     capsys.readouterr()
     resumed = _sweep(tmp_path, [(cfg, 0)], resume=True)
@@ -474,9 +469,7 @@ def test_resume_refuses_unreadable_checkpoints_a_kill_cannot_explain(tmp_path):
     from mjxevo.store.db import ResultsDB
 
     cfg = _config()
-    s = _sweep(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=2)
-    s.run()
-    s.close()
+    _run_and_close(tmp_path, [(cfg, 0), (cfg, 1)], stop_after=2)
     ck = tmp_path / "out" / "checkpoints"
 
     def unchanged():
