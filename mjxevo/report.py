@@ -444,9 +444,11 @@ _MODULE_COLOURS = {"CORE": "gold", "BRICK": "tab:blue", "HINGE": "tab:red"}
 def best_members(cond: Condition, count: int = BEST_BODIES) -> list[tuple[RunData, dict[str, Any]]]:
     """The condition's `count` best population members of its last generation, pooled over runs, by
     final fitness (non-finite last; runs in seed order, then rank, break ties)."""
+    from mjxevo.evolve.population import rank_fitness
+
     g = cond.last_generation
     pool = [(r, m) for r in cond.runs for m in r.members if m["generation"] == g]
-    key = [-(m["final_fitness"] if np.isfinite(m["final_fitness"]) else -np.inf) for _, m in pool]
+    key = [-rank_fitness(m["final_fitness"]) for _, m in pool]  # as the runs rank them
     return [pool[i] for i in np.argsort(key, kind="stable")[:count]]
 
 
