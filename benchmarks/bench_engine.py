@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
+import itertools
 import json
 import os
 import platform
@@ -97,12 +98,12 @@ def agreement(run: dict, cpu: dict) -> dict:
 
 
 def engine_run(bodies, params, task, physics, duration, buckets, library, repeat=True, verbose=True, merge_below=None, impl="jax", cpu_below=None,
-               cpu_group_episodes=None, cpu_group_share=None):
+               cpu_group_episodes=None, cpu_group_share=None, merge_share=None):
     from mjxevo.sim.engine import Engine
 
     eng = Engine(physics=physics, semantics=semantics("reference"), buckets=buckets or None, library=library,
                  verbose=verbose, merge_below=merge_below, impl=impl, cpu_below=cpu_below,
-                 cpu_group_episodes=cpu_group_episodes, cpu_group_share=cpu_group_share)
+                 cpu_group_episodes=cpu_group_episodes, cpu_group_share=cpu_group_share, merge_share=merge_share)
     t0 = time.perf_counter()
     try:
         res = eng.evaluate(bodies, params, task, duration=duration)
@@ -133,6 +134,8 @@ def engine_run(bodies, params, task, physics, duration, buckets, library, repeat
         "episodes_per_s": s2["episodes"] / wall,
         "padded_fraction": s2["padded_episodes"] / s2["episodes"],
         "merge_below": eng.merge_below,
+        "merge_share": eng.merge_share,
+        "merge_threshold": eng.merge_threshold(sum(len(p) for p in params)),
         "cpu_below": eng.cpu_below,
         "cpu_group_episodes": eng.cpu_group_episodes,
         "cpu_group_share": eng.cpu_group_share,
@@ -244,6 +247,8 @@ def main() -> None:
     p.add_argument("--no-engine", action="store_true")
     p.add_argument("--per-template", action="store_true", help="time each template group of the call on its own (and small ones on C MuJoCo)")
     p.add_argument("--merge-below", type=int, nargs="*", default=[None], help="engine merge_below values to time, in turn (default: the engine's)")
+    p.add_argument("--merge-share", type=float, nargs="*", default=[None],
+                   help="engine merge_share values to time, in turn (default: the engine's; 0: merge below merge_below only)")
     p.add_argument("--impl", nargs="+", default=["jax"], choices=["jax", "warp"], help="MJX implementations to time, in turn")
     p.add_argument("--cpu-below", type=int, nargs="*", default=[None], help="engine cpu_below values to time, in turn (default: the engine's)")
     p.add_argument("--cpu-group-episodes", type=int, nargs="*", default=[None],
@@ -298,11 +303,11 @@ def main() -> None:
         named = {"jax": DEFAULT_BUCKETS, "warp": WARP_BUCKETS, "warp8k": warp8k, "warp16k": warp16k,
                  "warp32k": WARP_BUCKETS}  # warp32k: this set's name before it became the default (session 33)
         sets = [(n, named[n]) for n in a.bucket_sets] if a.bucket_sets else [(None, a.buckets)]
-        for impl, (bn, bs), mb, cb, cg, sh in [(i, b, m, c, g, h) for i in a.impl for b in sets for m in a.merge_below
-                                               for c in a.cpu_below for g in a.cpu_group_episodes for h in a.cpu_group_share]:
+        settings = itertools.product(a.impl, sets, a.merge_below, a.merge_share, a.cpu_below, a.cpu_group_episodes, a.cpu_group_share)
+        for impl, (bn, bs), mb, ms, cb, cg, sh in settings:
             runs.append({"bucket_set": bn, **engine_run(bodies, params, a.task, physics, duration, bs, library, repeat=not a.once,
                                                         merge_below=mb, impl=impl, cpu_below=cb, cpu_group_episodes=cg,
-                                                        cpu_group_share=sh)})
+                                                        cpu_group_share=sh, merge_share=ms)})
             print("engine:", json.dumps({k: v for k, v in runs[-1].items() if k != "fitness"}), flush=True)
             _write(a.out, {**result, "engine_runs": runs})
         result["engine_runs"] = runs
@@ -326,7 +331,7 @@ def main() -> None:
     runs = result.get("engine_runs", [])
     for r in runs if len(runs) > 1 else []:
         label = f" buckets={r['bucket_set']}" if r["bucket_set"] else ""
-        print(f"| engine {r['impl']}{label} merge_below={r['merge_below']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
+        print(f"| engine {r['impl']}{label} merge_below={r['merge_below']} merge_share={r['merge_share']}: sim-s/s, templates | {r['sim_s_per_s']:.0f}, {r['templates_used']} |")
     if "engine" in result:
         e = result["engine"]
         print(f"| engine sim-s/s | {e['sim_s_per_s']:.0f} |\n| engine steps/s | {e['steps_per_s']:.3g} |\n| engine episodes/s | {e['episodes_per_s']:.1f} |")

@@ -31,7 +31,7 @@ from provenance import write_json as _write  # noqa: E402
 from mjxevo.config import fast_physics, semantics  # noqa: E402
 from mjxevo.sim import cpu_pool  # noqa: E402
 from mjxevo.sim.cpu import run_episode  # noqa: E402
-from mjxevo.sim.engine import DEFAULT_GPU_MERGE_BELOW, GPU_LIBRARY, Engine, template_groups  # noqa: E402
+from mjxevo.sim.engine import DEFAULT_GPU_MERGE_BELOW, DEFAULT_GPU_MERGE_SHARE, GPU_LIBRARY, Engine, template_groups  # noqa: E402
 from mjxevo.sim.templates import TemplateLibrary  # noqa: E402
 
 
@@ -58,6 +58,8 @@ def main() -> None:
     p.add_argument("--cpu-group-episodes", type=int, nargs="+", default=[512, 1536, 2560])
     p.add_argument("--cpu-group-share", type=float, default=0.0,
                    help="the engine's cpu_group_share beside each --cpu-group-episodes (GPU default since session 30: 0.1)")
+    p.add_argument("--merge-share", type=float, default=DEFAULT_GPU_MERGE_SHARE,
+                   help="the engine's merge_share (GPU default since session 34: 0.1; 0: merge_below alone)")
     p.add_argument("--out", type=Path)
     a = p.parse_args()
     if a.workers < 1 or a.duration <= 0:
@@ -66,7 +68,7 @@ def main() -> None:
     physics, sem = fast_physics(a.task), semantics("reference")
     engine = Engine(physics=physics, semantics=sem, library=TemplateLibrary.build(*GPU_LIBRARY), cache_dir=False,
                     merge_below=DEFAULT_GPU_MERGE_BELOW, cpu_below=a.cpu_below, cpu_group_episodes=0,
-                    cpu_group_share=a.cpu_group_share)  # the GPU's grouping
+                    cpu_group_share=a.cpu_group_share, merge_share=a.merge_share)  # the GPU's grouping
     episodes = [len(x) for x in params]
     choice = engine.assign(bodies, episodes)
     seconds = np.empty(len(bodies))
@@ -109,6 +111,7 @@ def main() -> None:
     if a.out:
         _write(a.out, {**provenance(), "task": a.task, "runs": a.runs, "bodies": len(bodies), "candidates": a.candidates,
                        "seed": a.seed, "duration": a.duration, "workers": a.workers, "cpu_below": a.cpu_below,
+                       "merge_share": a.merge_share, "merge_threshold": engine.merge_threshold(sum(episodes)),
                        "timed": "one episode per body, one core, in process, model compiled from its MJCF",
                        "groups": rows, "rules": rules,
                        "body_seconds": [{"template": int(t), "seconds": float(x)} for t, x in zip(choice, seconds)]})

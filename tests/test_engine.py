@@ -544,6 +544,24 @@ def test_offloaded_groups(library):
         Engine(library=library, cache_dir=False, cpu_group_share=1.5)
 
 
+def test_merge_threshold_grows_with_the_call(library, monkeypatch):
+    """`Engine.merge_threshold`: `merge_below`, or `merge_share` of the call's episodes where that is
+    more; 0 `merge_below` keeps merging off whatever the share. `assign` merges at it."""
+    eng = Engine(library=library, cache_dir=False, merge_below=1024, merge_share=0.1)
+    assert eng.merge_threshold(750) == 1024 and eng.merge_threshold(30_000) == 3000
+    assert eng.merge_threshold(10_245) == 1024 and eng.merge_threshold(10_249) == 1024
+    assert eng.merge_threshold(10_250) == 1025  # floor(0.1 x 10,250)
+    assert Engine(library=library, cache_dir=False, merge_below=0, merge_share=0.5).merge_threshold(30_000) == 0
+    assert Engine(library=library, cache_dir=False, merge_below=64, merge_share=0.0).merge_threshold(30_000) == 64
+    seen = []
+    monkeypatch.setattr(engine_module, "merge_groups", lambda fits, eps, below, key: seen.append(below) or [f[0] for f in fits])
+    eng.assign([golden_body()] * 3, [10_000, 10_000, 12_000])
+    assert seen == [3200]
+    for bad in ({"merge_below": -1}, {"merge_share": 1.5}, {"merge_share": -0.1}):
+        with pytest.raises(ValueError, match="merge_"):
+            Engine(library=library, cache_dir=False, **bad)
+
+
 def test_c_mujoco_workers_do_not_import_jax():
     """The worker side (`cpu_pool`) loads MuJoCo only: a spawned worker must not bring JAX up."""
     import subprocess

@@ -72,6 +72,12 @@ DEFAULT_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, 3072, 4096, 614
 WARP_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, *range(2560, 8193, 512), *range(9216, 16385, 1024),
                 *range(18432, 32769, 2048))
 DEFAULT_GPU_MERGE_BELOW = 1024
+# A large call's groups beside its largest are chains of their own: in the 80-run study's navigation
+# round (30,000 episodes), groups of 2,610 and 2,130 episodes took 8.0 and 5.8 s beside the 19-hinge
+# chunk's 34 s, stepping at 1.0 and 0.73 ms against 0.17 us an episode in that chunk (H100, session
+# 33: study_round_navigation40_*_warp_h100.json). So the merge threshold is also at least this share of
+# the call's episodes, as the offload budget is (DEFAULT_GPU_CPU_GROUP_SHARE).
+DEFAULT_GPU_MERGE_SHARE = 0.1
 # (max_hinges, slack) of the default template library per backend. A GPU compiles each program in
 # 15-60 s and runs small groups latency-bound (H100: >= 0.9 ms a step), so it wants few, large
 # templates (12 in all; one generation of 25 drifted bodies needs 1-3 programs); a CPU is
@@ -329,6 +335,7 @@ class Engine:
         compile_threads: int | None = None,
         merge_below: int | None = None,
         impl: str = "jax",
+        merge_share: float | None = None,
         warp_steps_per_call: int | None = None,
         cpu_below: int | None = None,
         cpu_workers: int | None = None,
@@ -361,6 +368,10 @@ class Engine:
         # Merging small groups into shared templates pays on GPUs (latency-bound at small batches),
         # not on CPUs (throughput-bound: padding costs in proportion).
         self.merge_below = merge_below if merge_below is not None else (0 if on_cpu_backend else DEFAULT_GPU_MERGE_BELOW)
+        self.merge_share = (float(merge_share) if merge_share is not None
+                            else 0.0 if on_cpu_backend else DEFAULT_GPU_MERGE_SHARE)
+        if self.merge_below < 0 or not 0.0 <= self.merge_share <= 1.0:
+            raise ValueError(f"merge_below must be >= 0 and merge_share between 0 and 1, got {self.merge_below} and {self.merge_share}")
         self.cpu_below = cpu_below if cpu_below is not None else (0 if on_cpu_backend else DEFAULT_GPU_CPU_BELOW)
         self.cpu_group_episodes = (cpu_group_episodes if cpu_group_episodes is not None
                                    else 0 if on_cpu_backend else DEFAULT_GPU_CPU_GROUP_EPISODES)
@@ -422,9 +433,17 @@ class Engine:
         return self._fits(body)
 
     def assign(self, bodies: Sequence[Body], episodes: Sequence[int]) -> list[int]:
-        """Template per body for one call (`templates.merge_groups` with this engine's `merge_below`)."""
+        """Template per body for one call (`templates.merge_groups` at `merge_threshold`)."""
         fits = [self.fitting(b) for b in bodies]
-        return merge_groups(fits, episodes, self.merge_below, self.library.size_key)
+        return merge_groups(fits, episodes, self.merge_threshold(sum(episodes)), self.library.size_key)
+
+    def merge_threshold(self, episodes: int) -> int:
+        """The group size below which `assign` merges, for a call of `episodes`: `merge_below`, or
+        `merge_share` of them if that is more. 0 `merge_below` keeps every body in its smallest
+        template whatever the share."""
+        if self.merge_below == 0:
+            return 0
+        return max(self.merge_below, math.floor(self.merge_share * episodes))
 
     # --- programs ---------------------------------------------------------------------------------
     def hlo_texts(self) -> dict[tuple, str]:

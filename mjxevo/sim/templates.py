@@ -208,10 +208,13 @@ def merge_groups(fits: Sequence[Sequence[int]], episodes: Sequence[int], merge_b
 
     Every body starts in its smallest template (`fits[i][0]`; `fits[i]` lists the templates holding
     body i, smallest first). While some group has fewer than `merge_below` episodes, the smallest such
-    group moves whole into the smallest template already in use that holds all its bodies, or else
-    into the unused template that also takes the most episodes of other small groups. On a GPU a group
-    is one sequential chain of physics steps, so at small batch sizes fewer, larger groups finish
-    sooner despite the padding; `merge_below=0` keeps every body in its smallest template.
+    group moves whole into the smallest template already in use that holds all its bodies; else its
+    bodies that a group of at least `merge_below` episodes holds join it (the smallest such template
+    for each), the rest staying; else it moves into the unused template that also takes the most
+    episodes of other small groups. On a GPU a group is one sequential chain of physics steps, so at
+    small batch sizes fewer, larger groups finish sooner despite the padding; `merge_below=0` keeps
+    every body in its smallest template. (The partial move: in a study-sized round, one body of 87
+    that the 19-hinge template cannot hold kept the other 86 in a chain of their own.)
     """
     choice = [f[0] for f in fits]
     holds = [set(f) for f in fits]
@@ -230,6 +233,14 @@ def merge_groups(fits: Sequence[Sequence[int]], episodes: Sequence[int], merge_b
         if used:
             for i in groups[g]:
                 choice[i] = used[0][2]
+            continue
+        large = sorted(size_key(t) for t in groups if size[t] >= merge_below)
+        moved = False
+        for i in groups[g]:
+            into = next((k[2] for k in large if k[2] in holds[i]), None)
+            if into is not None:
+                choice[i], moved = into, True
+        if moved:
             continue
         best = None
         for t in common:
