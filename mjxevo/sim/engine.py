@@ -76,7 +76,9 @@ DEFAULT_GPU_MERGE_BELOW = 1024
 # round (30,000 episodes), groups of 2,610 and 2,130 episodes took 8.0 and 5.8 s beside the 19-hinge
 # chunk's 34 s, stepping at 1.0 and 0.73 ms against 0.17 us an episode in that chunk (H100, session
 # 33: study_round_navigation40_*_warp_h100.json). So the merge threshold is also at least this share of
-# the call's episodes, as the offload budget is (DEFAULT_GPU_CPU_GROUP_SHARE).
+# the call's episodes, as the offload budget is (DEFAULT_GPU_CPU_GROUP_SHARE). With it (threshold 3,000)
+# their bodies joined that chunk, and the round ran in 38.9 against 48.4 s, rotation's in 38.7 against
+# 48.6 (H100, session 34: merge_*_round40_*warp_h100.json). Below 10,240 episodes it stays 1,024.
 DEFAULT_GPU_MERGE_SHARE = 0.1
 # (max_hinges, slack) of the default template library per backend. A GPU compiles each program in
 # 15-60 s and runs small groups latency-bound (H100: >= 0.9 ms a step), so it wants few, large
