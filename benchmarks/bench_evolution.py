@@ -158,7 +158,8 @@ def main() -> None:
             engine = make_engine(c, verbose=True)
             engines[engine_key(c)] = RoundTimer(engine, f"{c.engine}#{len(engines)}", rounds, deadline, after_round)
             result.setdefault("engine_options", {})[engines[engine_key(c)].name] = {
-                k: getattr(engine, k) for k in ("cpu_below", "cpu_group_episodes", "cpu_group_share", "buckets") if hasattr(engine, k)}
+                k: getattr(engine, k) for k in ("cpu_below", "cpu_group_episodes", "cpu_group_share", "merge_below", "merge_share", "buckets")
+                if hasattr(engine, k)}
     # the learning groups of a generation (Sweep.step's) and their rounds: RoundTimer keys a round by
     # engine, task and duration, so two groups that differ only in learning settings would mix
     groups, learning = {}, {}

@@ -105,6 +105,7 @@ def run(args: argparse.Namespace) -> None:
         from mjxevo.sim.templates import TemplateLibrary
 
         engine = Engine(physics=physics, semantics=semantics("reference"), merge_below=args.merge_below, buckets=tuple(args.buckets),
+                        merge_share=None if args.merge_below is None else 0.0,  # a given threshold is the threshold
                         library=TemplateLibrary.build(args.max_hinges, args.slack), verbose=True,
                         cpu_below=0, cpu_group_episodes=0)  # every pair on the engine under study, none on C MuJoCo
         bodies = [develop(G.deserialize(t)) for t, _ in pairs]

@@ -12,6 +12,9 @@ before session 28). Host only: no GPU, no JAX program.
         --cpu-group-episodes 512 1536 2560 --out benchmarks/results/host_cost_navigation_24_cpu.json
     python benchmarks/host_cost.py --task navigation --runs 40 --duration 1 --cpu-group-share 0.1 \\
         --cpu-group-episodes 512 1536 2560 --out benchmarks/results/host_cost_navigation_40_share_cpu.json
+
+Files before session 34 grouped without `merge_share` and without moving a group's bodies apart
+(`templates.merge_groups`); `--merge-share 0` keeps the share out, not the moves.
 """
 
 from __future__ import annotations

@@ -2,7 +2,9 @@
 templates take the geom slots of every sampled body whose tree they hold (not only of the bodies whose
 smallest template they are), so that small groups can merge (`templates.merge_groups`). Host-only:
 no simulation; on a GPU each extra group costs a latency-bound chain of steps, each extra geom slot a
-little per step, and this shows the counts that trade.
+little per step, and this shows the counts that trade. Since session 34 it groups as the GPU engine
+does at each `--merge-below` (a group's bodies may move apart, `Engine.assign`; no `merge_share`);
+its committed files predate that.
 
     python benchmarks/merge_study.py --runs 8 --out benchmarks/results/merge_study_sweep8_cpu.json
 """
@@ -20,7 +22,7 @@ from provenance import provenance  # noqa: E402
 from provenance import write_json as _write  # noqa: E402
 
 from mjxevo.sim import hinge_trees as ht  # noqa: E402
-from mjxevo.sim.engine import GPU_LIBRARY  # noqa: E402
+from mjxevo.sim.engine import DEFAULT_GPU_CPU_BELOW, GPU_LIBRARY  # noqa: E402
 from mjxevo.sim.templates import Template, TemplateLibrary, _sample_boxes, merge_groups, node_boxes, widen_slots  # noqa: E402
 
 
@@ -40,7 +42,8 @@ def shared_slots(lib: TemplateLibrary, sample_size: int = 3000, seed: int = 0) -
 
 def groups(lib: TemplateLibrary, trees_boxes, episodes: int, merge_below: int) -> dict:
     fits = [lib.fitting(t, b) for t, _, b in trees_boxes]
-    choice = merge_groups(fits, [episodes] * len(fits), merge_below, lib.size_key)
+    # the GPU engine's partial moves (Engine.assign); the threshold is given, with no merge_share
+    choice = merge_groups(fits, [episodes] * len(fits), merge_below, lib.size_key, rest_below=DEFAULT_GPU_CPU_BELOW)
     count = collections.Counter(choice)
     return {
         "groups": [{"template": t, "bodies": n, "episodes": n * episodes, "hinges": lib.templates[t].num_hinges,

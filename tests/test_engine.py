@@ -546,17 +546,26 @@ def test_offloaded_groups(library):
 
 def test_merge_threshold_grows_with_the_call(library, monkeypatch):
     """`Engine.merge_threshold`: `merge_below`, or `merge_share` of the call's episodes where that is
-    more; 0 `merge_below` keeps merging off whatever the share. `assign` merges at it."""
+    more; 0 `merge_below` keeps merging off whatever the share. `assign` merges at it, and lets fewer
+    than `cpu_below` bodies (at least 1) of a group stay behind. CPU backends do not merge."""
     eng = Engine(library=library, cache_dir=False, merge_below=1024, merge_share=0.1)
     assert eng.merge_threshold(750) == 1024 and eng.merge_threshold(30_000) == 3000
     assert eng.merge_threshold(10_245) == 1024 and eng.merge_threshold(10_249) == 1024
     assert eng.merge_threshold(10_250) == 1025  # floor(0.1 x 10,250)
     assert Engine(library=library, cache_dir=False, merge_below=0, merge_share=0.5).merge_threshold(30_000) == 0
     assert Engine(library=library, cache_dir=False, merge_below=64, merge_share=0.0).merge_threshold(30_000) == 64
+    if jax.default_backend() == "cpu":
+        assert Engine(library=library, cache_dir=False).merge_threshold(30_000) == 0
+        assert Engine(library=library, cache_dir=False, merge_below=1024).merge_share == 0.0
     seen = []
-    monkeypatch.setattr(engine_module, "merge_groups", lambda fits, eps, below, key: seen.append(below) or [f[0] for f in fits])
+    def merge_groups(fits, eps, below, key, rest_below):
+        seen.append((below, rest_below))
+        return [f[0] for f in fits]
+
+    monkeypatch.setattr(engine_module, "merge_groups", merge_groups)
     eng.assign([golden_body()] * 3, [10_000, 10_000, 12_000])
-    assert seen == [3200]
+    Engine(library=library, cache_dir=False, merge_below=1024, cpu_below=4).assign([golden_body()], [30])
+    assert seen == [(3200, 1), (1024, 4)]  # the bodies that stay of a group moved apart go to C MuJoCo
     for bad in ({"merge_below": -1}, {"merge_share": 1.5}, {"merge_share": -0.1}):
         with pytest.raises(ValueError, match="merge_"):
             Engine(library=library, cache_dir=False, **bad)

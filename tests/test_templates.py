@@ -126,16 +126,24 @@ def test_merge_groups_moves_small_groups_into_shared_templates():
 
 def test_merge_groups_moves_the_bodies_a_large_group_holds():
     """A small group that cannot move whole sends the bodies that a group at or above the threshold
-    holds into it (the smallest such template for each) and keeps the rest (a study round: 86 of 87)."""
+    holds into it (the smallest such template for each), if fewer than `rest_below` of its bodies
+    stay (a study round: 86 of 87 move, 1 stays)."""
     key = lambda t: (t, 0, t)
     # template 0: bodies 0-2, which 1 and 3 also hold, and body 3, which only 2 also holds (80 episodes);
     # template 1: bodies 4-9 (200); template 3: body 10 (150)
     fits = [[0, 1, 3]] * 3 + [[0, 2]] + [[1]] * 6 + [[3]]
     eps = [20] * 4 + [40, 40, 30, 30, 30, 30] + [150]
-    assert merge_groups(fits, eps, 100, key) == [1, 1, 1, 0] + [1] * 6 + [3]
+    smallest = [f[0] for f in fits]
+    assert merge_groups(fits, eps, 100, key, rest_below=2) == [1, 1, 1, 0] + [1] * 6 + [3]
+    # one body would stay: not fewer than 1 (the default), so the group stays whole
+    assert merge_groups(fits, eps, 100, key) == smallest
     # at 151 only template 1 is large; at 201 none is, and no small group can move whole: all stay
-    assert merge_groups(fits, eps, 151, key) == [1, 1, 1, 0] + [1] * 6 + [3]
-    assert merge_groups(fits, eps, 201, key) == [f[0] for f in fits]
+    assert merge_groups(fits, eps, 151, key, rest_below=2) == [1, 1, 1, 0] + [1] * 6 + [3]
+    assert merge_groups(fits, eps, 201, key, rest_below=2) == smallest
+    # two bodies that no large group holds: they stay, and so do the others, unless 3 may stay
+    two = fits[:2] + [[0, 2]] * 2 + fits[4:]
+    assert merge_groups(two, eps, 100, key, rest_below=2) == smallest
+    assert merge_groups(two, eps, 100, key, rest_below=3) == [1, 1, 0, 0] + [1] * 6 + [3]
     # body 3 fitting template 1 too: the group moves whole, as before
     whole = [[0, 1, 3]] * 4 + fits[4:]
     assert merge_groups(whole, eps, 100, key) == [1] * 10 + [3]

@@ -203,18 +203,21 @@ class TemplateLibrary:
         return self.index(tree, boxes)
 
 
-def merge_groups(fits: Sequence[Sequence[int]], episodes: Sequence[int], merge_below: int, size_key) -> list[int]:
+def merge_groups(fits: Sequence[Sequence[int]], episodes: Sequence[int], merge_below: int, size_key,
+                 rest_below: int = 1) -> list[int]:
     """Template per body such that few templates are used when groups are small.
 
     Every body starts in its smallest template (`fits[i][0]`; `fits[i]` lists the templates holding
     body i, smallest first). While some group has fewer than `merge_below` episodes, the smallest such
-    group moves whole into the smallest template already in use that holds all its bodies; else its
-    bodies that a group of at least `merge_below` episodes holds join it (the smallest such template
-    for each), the rest staying; else it moves into the unused template that also takes the most
-    episodes of other small groups. On a GPU a group is one sequential chain of physics steps, so at
-    small batch sizes fewer, larger groups finish sooner despite the padding; `merge_below=0` keeps
-    every body in its smallest template. (The partial move: in a study-sized round, one body of 87
-    that the 19-hinge template cannot hold kept the other 86 in a chain of their own.)
+    group moves whole into the smallest template already in use that holds all its bodies; else, if
+    fewer than `rest_below` of its bodies would stay, each body moves into the smallest template of
+    a group of at least `merge_below` episodes that holds it, the others staying; else the group
+    moves into the unused template that also takes the most episodes of other small groups. On a GPU
+    a group is one sequential chain of physics steps, so at small batch sizes fewer, larger groups
+    finish sooner despite the padding; `merge_below=0` keeps every body in its smallest template.
+    The partial move: in a study-sized round one body of 87 that the 19-hinge template cannot hold
+    kept the other 86 in a chain of their own. The bodies that stay must be few enough to leave the
+    GPU (`Engine.cpu_below`), since a chain costs about as much for a few bodies as for many.
     """
     choice = [f[0] for f in fits]
     holds = [set(f) for f in fits]
@@ -235,12 +238,11 @@ def merge_groups(fits: Sequence[Sequence[int]], episodes: Sequence[int], merge_b
                 choice[i] = used[0][2]
             continue
         large = sorted(size_key(t) for t in groups if size[t] >= merge_below)
-        moved = False
-        for i in groups[g]:
-            into = next((k[2] for k in large if k[2] in holds[i]), None)
-            if into is not None:
-                choice[i], moved = into, True
-        if moved:
+        into = {i: next((k[2] for k in large if k[2] in holds[i]), None) for i in groups[g]}
+        if any(t is not None for t in into.values()) and sum(t is None for t in into.values()) < rest_below:
+            for i, t in into.items():
+                if t is not None:
+                    choice[i] = t
             continue
         best = None
         for t in common:
