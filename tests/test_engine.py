@@ -558,6 +558,7 @@ def test_merge_threshold_grows_with_the_call(library, monkeypatch):
         assert Engine(library=library, cache_dir=False).merge_threshold(30_000) == 0
         assert Engine(library=library, cache_dir=False, merge_below=1024).merge_share == 0.0
     seen = []
+
     def merge_groups(fits, eps, below, key, rest_below):
         seen.append((below, rest_below))
         return [f[0] for f in fits]

@@ -73,9 +73,9 @@ WARP_BUCKETS = (32, 64, 128, 256, 512, 768, 1024, 1536, 2048, *range(2560, 8193,
                 *range(18432, 32769, 2048))
 DEFAULT_GPU_MERGE_BELOW = 1024
 # A large call's groups beside its largest are chains of their own: in the 80-run study's navigation
-# round (30,000 episodes), groups of 2,610 and 2,130 episodes took 8.0 and 5.8 s beside the 19-hinge
-# chunk's 34 s: 1.0 and 0.73 ms a step for their 2,610 and 2,130 episodes, against 4.25 ms for the
-# chunk's 22,890 (H100, session 33: study_round_navigation40_*_warp_h100.json). So the merge threshold is also at least this share of
+# round (30,000 episodes), groups of 2,610 and 2,130 episodes took 8.0 and 5.8 s (1.0 and 0.73 ms a
+# step) beside the 19-hinge chunk's 22,890 in 34 s (4.25 ms a step; H100, session 33:
+# study_round_navigation40_*_warp_h100.json). So the merge threshold is also at least this share of
 # the call's episodes, as the offload budget is (DEFAULT_GPU_CPU_GROUP_SHARE). With it (threshold 3,000)
 # their bodies joined that chunk, and the round ran in 38.9 against 48.4 s, rotation's in 38.7 against
 # 48.6 (H100, session 34: merge_*_round40_*warp_h100.json). Below 10,240 episodes it stays 1,024.
@@ -436,7 +436,7 @@ class Engine:
 
     def assign(self, bodies: Sequence[Body], episodes: Sequence[int]) -> list[int]:
         """Template per body for one call (`templates.merge_groups` at `merge_threshold`; a group's
-        bodies move apart only if those that stay are fewer than `cpu_below`, so go to C MuJoCo)."""
+        bodies move apart only if those that stay are fewer than `cpu_below`, and so go to C MuJoCo)."""
         fits = [self.fitting(b) for b in bodies]
         return merge_groups(fits, episodes, self.merge_threshold(sum(episodes)), self.library.size_key,
                             rest_below=max(1, self.cpu_below))
