@@ -127,6 +127,12 @@ DEFAULT_GPU_CPU_GROUP_SHARE = 0.1
 WARP_STEPS_PER_CALL = 1
 
 
+def _at_least_share(base: int, share: float, episodes: int) -> int:
+    """`base`, or `share` of a call's `episodes` if that is more; 0 where `base` is 0 (the rule off).
+    The merge threshold and the offload budget both grow with the call this way."""
+    return 0 if base == 0 else max(base, math.floor(share * episodes))
+
+
 def warp_contacts(physics: Physics) -> int:
     """Contacts that MuJoCo Warp's data has room for per episode (see MAX_FLOOR_CONTACTS)."""
     return max(WARP_CONTACTS, MAX_FLOOR_CONTACTS) if physics.self_collision else MAX_FLOOR_CONTACTS
@@ -445,9 +451,7 @@ class Engine:
         """The group size below which `assign` merges, for a call of `episodes`: `merge_below`, or
         `merge_share` of them if that is more. 0 `merge_below` keeps every body in its smallest
         template whatever the share."""
-        if self.merge_below == 0:
-            return 0
-        return max(self.merge_below, math.floor(self.merge_share * episodes))
+        return _at_least_share(self.merge_below, self.merge_share, episodes)
 
     # --- programs ---------------------------------------------------------------------------------
     def hlo_texts(self) -> dict[tuple, str]:
@@ -703,9 +707,7 @@ class Engine:
         """How many of a call's `episodes` the groups beside the largest may send to C MuJoCo
         (`offloaded`): `cpu_group_episodes`, or `cpu_group_share` of them if that is more. 0
         `cpu_group_episodes` keeps those groups on the engine whatever the share, as before the share."""
-        if self.cpu_group_episodes == 0:
-            return 0
-        return max(self.cpu_group_episodes, math.floor(self.cpu_group_share * episodes))
+        return _at_least_share(self.cpu_group_episodes, self.cpu_group_share, episodes)
 
     def _submit_cpu(self, bodies: Sequence[Body], params: Sequence[np.ndarray], task: str, duration: float) -> list:
         """Start the episodes of `bodies` on C MuJoCo worker processes (their exact models, no template);
